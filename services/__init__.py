@@ -1,0 +1,3 @@
+"""lostcargo services: one sub-package per process, plus the shared runtime in ``common``."""
+
+__version__ = "0.1.0"

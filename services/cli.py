@@ -1,0 +1,66 @@
+"""`lostcargo` command line: one sub-command per job.
+
+Each sub-command lives in its own module exposing ``add_arguments(parser)`` and ``run(args) -> int``,
+imported only when it is used (torch and onnxruntime are slow to import).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+
+# name -> (module, one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "up": ("services.up.command", "run every service and the gateway on an embedded loopback bus"),
+    "service": ("services.common.service_command", "run one service process"),
+    "status": ("services.common.status_command", "print the status messages seen on the bus"),
+    "router": ("services.common.router_command", "run a zenoh router (the hub of a deployment)"),
+    "synth": ("services.camera.synth_command", "render synthetic stereo scenes in the Lost and Found layout"),
+    "disparity": ("services.stereo.command", "SGM disparity of one stereo pair, Lost and Found encoding"),
+    "train": ("services.uon.train_command", "train the UON network and export it to ONNX"),
+    "detect": ("services.fusion.detect_command", "run the whole pipeline in-process on one stereo pair"),
+    "eval": ("services.eval.command", "object-level evaluation (Table I, Figs. 4-6)"),
+    "bench": ("services.bench.command", "timings as JSON (medians over repetitions)"),
+    "gateway": ("services.gateway.command", "run the FastAPI gateway"),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="lostcargo", description=__doc__.splitlines()[0])
+    parser.add_argument("--log-level", default="INFO", help="logging level (default INFO)")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name, (module, help_text) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        p.set_defaults(_module=module)
+        mod = _load(module)
+        if mod is not None:
+            mod.add_arguments(p)
+        else:
+            p.add_argument("rest", nargs=argparse.REMAINDER)
+    return parser
+
+
+def _load(module: str):
+    # only a missing command module is "not built yet"; any other import error is a real bug
+    try:
+        return importlib.import_module(module)
+    except ModuleNotFoundError as exc:
+        if exc.name and module.startswith(exc.name):
+            return None
+        raise
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    mod = _load(args._module)
+    if mod is None:
+        print(f"lostcargo {args.command}: not built yet ({args._module} does not exist)", file=sys.stderr)
+        return 2
+    return int(mod.run(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

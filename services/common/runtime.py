@@ -1,0 +1,340 @@
+"""The service runtime every lostcargo process runs on.
+
+A service is a subclass of :class:`Service` naming its inputs, its config model and a ``handle``
+method. The runtime owns everything around it:
+
+- one newest-wins queue per input (fed from the zenoh callback; an overwritten message is counted
+  as skipped — zenoh's own RingChannel drops silently, so we keep its semantics and count);
+- decoding and validation of every payload (a bad one is counted by kind and logged, rate-limited);
+- a liveliness token ``alive/<service>/<instance>`` and a status message at 1 Hz;
+- the config queryable ``config/<service>``: a query without payload returns the running config, a
+  query carrying a :class:`ConfigUpdate` is validated, applied whole or not at all, and acknowledged;
+- clean shutdown on SIGINT / SIGTERM, closing the zenoh session explicitly.
+
+``Service`` takes its session injected, so tests can drive one in-process.
+"""
+
+from __future__ import annotations
+
+import collections
+import itertools
+import logging
+import os
+import signal
+import socket
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+import zenoh
+from pydantic import BaseModel, ValidationError
+
+from proto import ProtoError
+from proto import messages as m
+from proto import streams
+from proto.schema import decode, encode
+from services import __version__
+
+log = logging.getLogger(__name__)
+
+STATUS_PERIOD_S = 1.0
+_LATENCY_WINDOW = 256
+_LOG_EVERY_S = 5.0
+
+
+@dataclass
+class Input:
+    """One subscribed stream. ``depth`` messages are kept; older ones are skipped (newest wins)."""
+
+    stream: str
+    depth: int = 1
+    parts: dict[str, str] = field(default_factory=dict)  # fills key placeholders, others are '*'
+
+
+class _Inbox:
+    """Newest-wins queues of all inputs, served in arrival order across inputs."""
+
+    def __init__(self, inputs: list[Input]):
+        self._queues = {i.stream: collections.deque() for i in inputs}
+        self._depth = {i.stream: i.depth for i in inputs}
+        self._cond = threading.Condition()
+        self._seq = itertools.count()
+        self.skipped = collections.Counter()
+
+    def put(self, stream: str, payload: bytes, key: str) -> None:
+        with self._cond:
+            q = self._queues[stream]
+            if len(q) >= self._depth[stream]:
+                q.popleft()
+                self.skipped[stream] += 1
+            q.append((next(self._seq), payload, key))
+            self._cond.notify()
+
+    def get(self, timeout: float) -> tuple[str, bytes, str] | None:
+        with self._cond:
+            if not any(self._queues.values()):
+                self._cond.wait(timeout)
+            best = None
+            for stream, q in self._queues.items():
+                if q and (best is None or q[0][0] < self._queues[best][0][0]):
+                    best = stream
+            if best is None:
+                return None
+            _, payload, key = self._queues[best].popleft()
+            return best, payload, key
+
+
+class _RateLimitedLog:
+    def __init__(self) -> None:
+        self._last: dict[str, float] = {}
+        self._suppressed = collections.Counter()
+
+    def warning(self, kind: str, msg: str, *args: Any) -> None:
+        now = time.monotonic()
+        if now - self._last.get(kind, -1e9) >= _LOG_EVERY_S:
+            extra = f" ({self._suppressed[kind]} more since last report)" if self._suppressed[kind] else ""
+            log.warning(msg + extra, *args)
+            self._last[kind] = now
+            self._suppressed[kind] = 0
+        else:
+            self._suppressed[kind] += 1
+
+
+def default_instance() -> str:
+    host = "".join(c if c.isalnum() or c in "-_." else "-" for c in socket.gethostname())
+    return f"{host}-{os.getpid()}"
+
+
+class Service:
+    """Base class of a lostcargo process. Subclasses set the class attributes and ``handle``."""
+
+    name: ClassVar[str]
+    config_model: ClassVar[type[BaseModel]]
+    inputs: ClassVar[list[Input]] = []
+
+    def __init__(self, session: zenoh.Session, *, vehicle: str = streams.DEFAULT_VEHICLE,
+                 instance: str | None = None, config: BaseModel | dict | None = None):
+        self.session = session
+        self.vehicle = vehicle
+        self.instance = instance or default_instance()
+        if isinstance(config, BaseModel):
+            self.config = config
+        else:
+            self.config = self.config_model.model_validate(config or {})
+        self.config_revision = 0
+        self.state = "starting"
+        self.started_ns = time.time_ns()
+        self.frames_in = 0
+        self.frames_out = 0
+        self.frames_given_up = 0
+        self.errors: collections.Counter[str] = collections.Counter()
+        self._latency_ms: collections.deque[float] = collections.deque(maxlen=_LATENCY_WINDOW)
+        self._handled_at: collections.deque[float] = collections.deque(maxlen=_LATENCY_WINDOW)
+        self._inbox = _Inbox(list(self.inputs))
+        self._stop = threading.Event()
+        self._lock = threading.RLock()  # guards config swaps against handle()
+        self._publishers: dict[str, zenoh.Publisher] = {}
+        self._entities: list[Any] = []
+        self._warn = _RateLimitedLog()
+
+    # ---- hooks for subclasses -------------------------------------------------------------
+    def setup(self) -> None:
+        """Build the core objects from ``self.config`` (called once, before the first message)."""
+
+    def on_config(self, new: BaseModel) -> None:
+        """Apply a validated config; raise ``ValueError`` to refuse it (nothing is changed then)."""
+
+    def handle(self, stream: str, msg: Any) -> None:
+        raise NotImplementedError
+
+    def tick(self) -> None:
+        """Called about every 50 ms between messages (deadlines, sources that produce on a timer)."""
+
+    def status_extra(self) -> dict[str, Any]:
+        return {}
+
+    def teardown(self) -> None:
+        """Release what ``setup`` built."""
+
+    # ---- what handle() may call ---------------------------------------------------------------
+    def publish(self, stream: str, msg: Any, **parts: str) -> None:
+        """Encode and publish ``msg`` on ``stream`` (data frames block rather than drop)."""
+        key = streams.key(self.vehicle, stream, **parts)
+        pub = self._publishers.get(key)
+        if pub is None:
+            pub = self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+            self._publishers[key] = pub
+        pub.put(encode(msg))
+        if streams.stream(stream).producer == self.name:
+            self.frames_out += 1
+
+    def drop(self, header: m.Header, reason: str) -> None:
+        """Give up a frame, publishing why (nothing vanishes silently)."""
+        self.frames_given_up += 1
+        self.publish("dropped", m.FrameDropped(header=header, stage=self.name, reason=reason), stage=self.name)
+
+    def count_error(self, kind: str, detail: str) -> None:
+        self.errors[kind] += 1
+        self._warn.warning(kind, "%s: %s: %s", self.name, kind, detail)
+
+    @property
+    def stopping(self) -> bool:
+        return self._stop.is_set()
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    # ---- the loop -------------------------------------------------------------------------------
+    def run(self) -> None:
+        """Serve until :meth:`stop` (or a signal, when run through :func:`run_service`)."""
+        try:
+            self._declare()
+            self.setup()
+            self.state = "running"
+            self._publish_status()
+            next_status = time.monotonic() + STATUS_PERIOD_S
+            while not self._stop.is_set():
+                item = self._inbox.get(timeout=0.05)
+                if item is not None:
+                    self._dispatch(*item)
+                self._safe_tick()
+                if time.monotonic() >= next_status:
+                    self._publish_status()
+                    next_status = time.monotonic() + STATUS_PERIOD_S
+        finally:
+            self.state = "stopping"
+            try:
+                self._publish_status()
+            except Exception:  # noqa: BLE001 - the session may already be gone
+                pass
+            self.teardown()
+            for entity in reversed(self._entities):
+                try:
+                    entity.undeclare()
+                except Exception:  # noqa: BLE001
+                    pass
+            self._entities.clear()
+
+    def _declare(self) -> None:
+        for inp in self.inputs:
+            s = streams.stream(inp.stream)
+            if s.message is None:
+                raise ValueError(f"input {inp.stream} is not a data stream")
+            expr = streams.pattern(self.vehicle, inp.stream, **inp.parts)
+
+            def callback(sample: zenoh.Sample, _name: str = inp.stream) -> None:
+                self._inbox.put(_name, sample.payload.to_bytes(), str(sample.key_expr))
+
+            self._entities.append(self.session.declare_subscriber(expr, callback))
+        alive = streams.key(self.vehicle, "alive", service=self.name, instance=self.instance)
+        self._entities.append(self.session.liveliness().declare_token(alive))
+        cfg_key = streams.key(self.vehicle, "config", service=self.name)
+        self._entities.append(self.session.declare_queryable(cfg_key, self._on_config_query))
+
+    def _dispatch(self, stream: str, payload: bytes, key: str) -> None:
+        cls = streams.stream(stream).message
+        try:
+            msg = decode(payload, cls)
+        except ProtoError as exc:
+            self.count_error(f"bad_message.{exc.kind}", f"on {key}: {exc}")
+            return
+        self.frames_in += 1
+        t0 = time.perf_counter()
+        try:
+            with self._lock:
+                self.handle(stream, msg)
+        except Exception as exc:  # noqa: BLE001 - a bad frame must never take the process down
+            self.count_error(f"handler.{type(exc).__name__}", f"{stream}: {exc}")
+            log.debug("handler failure", exc_info=True)
+            return
+        self._latency_ms.append((time.perf_counter() - t0) * 1e3)
+        self._handled_at.append(time.monotonic())
+
+    def _safe_tick(self) -> None:
+        try:
+            with self._lock:
+                self.tick()
+        except Exception as exc:  # noqa: BLE001
+            self.count_error(f"tick.{type(exc).__name__}", str(exc))
+
+    # ---- config -------------------------------------------------------------------------------
+    def _on_config_query(self, query: zenoh.Query) -> None:
+        try:
+            if query.payload is None:
+                ack = self._ack(True, revision=self.config_revision)
+            else:
+                ack = self.apply_update(decode(query.payload.to_bytes(), m.ConfigUpdate))
+        except ProtoError as exc:
+            self.count_error(f"bad_message.{exc.kind}", f"config query: {exc}")
+            ack = self._ack(False, revision=self.config_revision, error=str(exc))
+        query.reply(query.key_expr, encode(ack))
+
+    def apply_update(self, update: m.ConfigUpdate) -> m.ConfigAck:
+        """Validate and apply a whole config; the old one stays on any failure."""
+        if update.service != self.name:
+            return self._ack(False, update.revision, f"update for {update.service!r} sent to {self.name!r}", update.request_id)
+        try:
+            new = self.config_model.model_validate(update.config)
+        except ValidationError as exc:
+            return self._ack(False, update.revision, _validation_text(exc), update.request_id)
+        try:
+            with self._lock:
+                self.on_config(new)
+                self.config = new
+                self.config_revision = update.revision
+        except Exception as exc:  # noqa: BLE001 - refusal of any kind keeps the old config
+            self.count_error("config_refused", str(exc))
+            return self._ack(False, update.revision, str(exc), update.request_id)
+        log.info("%s: config revision %d applied", self.name, update.revision)
+        return self._ack(True, update.revision, "", update.request_id)
+
+    def _ack(self, accepted: bool, revision: int, error: str = "", request_id: str = "") -> m.ConfigAck:
+        return m.ConfigAck(service=self.name, instance=self.instance, revision=revision, accepted=accepted,
+                           config=self.config.model_dump(mode="json"), error=error, request_id=request_id)
+
+    # ---- status -------------------------------------------------------------------------------
+    def status(self) -> m.Status:
+        lat = np.asarray(self._latency_ms, dtype=np.float64)
+        now = time.monotonic()
+        recent = [t for t in self._handled_at if now - t <= 5.0]
+        fps = (len(recent) - 1) / (recent[-1] - recent[0]) if len(recent) >= 2 and recent[-1] > recent[0] else 0.0
+        skipped = sum(self._inbox.skipped.values())
+        extra = {"skipped": dict(self._inbox.skipped), "given_up": self.frames_given_up}
+        extra.update(self.status_extra())
+        return m.Status(
+            service=self.name, instance=self.instance, host=socket.gethostname(), pid=os.getpid(),
+            version=__version__, state=self.state, stamp_ns=time.time_ns(), started_ns=self.started_ns,
+            frames_in=self.frames_in, frames_out=self.frames_out, frames_dropped=skipped + self.frames_given_up,
+            errors=dict(self.errors),
+            latency_p50_ms=float(np.percentile(lat, 50)) if lat.size else 0.0,
+            latency_p95_ms=float(np.percentile(lat, 95)) if lat.size else 0.0,
+            fps=float(fps), config_revision=self.config_revision, extra=extra,
+        )
+
+    def _publish_status(self) -> None:
+        self.publish("status", self.status(), service=self.name, instance=self.instance)
+
+
+def _validation_text(exc: ValidationError) -> str:
+    return "; ".join(f"{'.'.join(str(p) for p in e['loc']) or '<root>'}: {e['msg']}" for e in exc.errors())
+
+
+def run_service(service: Service) -> int:
+    """Run a service in the foreground until SIGINT / SIGTERM, then close its session."""
+
+    def on_signal(signum: int, _frame: Any) -> None:
+        log.info("%s: signal %d, stopping", service.name, signum)
+        service.stop()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    try:
+        service.run()
+    finally:
+        service.session.close()
+    return 0
+
+
+__all__ = ["Input", "Service", "run_service", "default_instance"]

@@ -1,0 +1,136 @@
+"""Accumulators that turn per-frame matches into Table I figures, curves over distance / height,
+and the detection-rate / false-positive curve over the confidence threshold (Fig. 6).
+
+All are plain objects fed one frame at a time, so an evaluation never holds more than a frame.
+
+Example:
+    >>> import numpy as np
+    >>> from services.eval.metric import FrameMatch
+    >>> t = MethodTally()
+    >>> m = FrameMatch(tp=np.array([True]), fp=np.array([False]), instance=np.array([7]),
+    ...                free_fraction=np.zeros(1), obstacle_fraction=np.ones(1), detected={7})
+    >>> t.add(m, [GtObject(7, 12.0, 0.2, 30.0), GtObject(8, 60.0, 0.1, 4.0)])
+    >>> t.summary()["detection_rate"], t.summary()["fp_per_frame"]
+    (0.5, 0.0)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from services.eval.metric import FrameMatch
+
+# Bins of Figs. 4 and 5: distance in metres (test set 5-110 m) and object height in image pixels.
+DISTANCE_BINS_M = (0.0, 10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 70.0, 80.0, 90.0, 100.0, 110.0, float("inf"))
+HEIGHT_BINS_PX = (0.0, 5.0, 10.0, 15.0, 20.0, 30.0, 40.0, 60.0, 100.0, float("inf"))
+
+
+@dataclass(frozen=True)
+class GtObject:
+    """What the metric needs to know about a ground-truth instance."""
+
+    instance_id: int
+    distance_m: float
+    height_m: float
+    height_px: float  # in the label image's pixels
+
+
+def _binned(values: np.ndarray, hits: np.ndarray, edges, unit: str) -> list[dict]:
+    """Per-bin and cumulative detection rates; bin bounds named ``min_<unit>``, ``max_<unit>``."""
+    out = []
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        sel = (values >= lo) & (values < hi)
+        n = int(sel.sum())
+        cum = values < hi
+        out.append({
+            f"min_{unit}": float(lo),
+            f"max_{unit}": _json_float(hi),
+            "objects": n,
+            "detection_rate": float(hits[sel].mean()) if n else None,
+            # integrated (cumulative) rate: every object up to the bin's upper edge (Fig. 4 solid curve)
+            "objects_cumulative": int(cum.sum()),
+            "detection_rate_cumulative": float(hits[cum].mean()) if cum.any() else None,
+        })
+    return out
+
+
+def _json_float(x: float):
+    return None if not np.isfinite(x) else float(x)
+
+
+class MethodTally:
+    """Table I row of one method: detection rate, FP per frame, share of frames with an FP."""
+
+    def __init__(self) -> None:
+        self.frames = 0
+        self.fp_total = 0
+        self.frames_with_fp = 0
+        self._dist: list[float] = []
+        self._hpx: list[float] = []
+        self._hit: list[bool] = []
+
+    def add(self, match: FrameMatch, objects: list[GtObject]) -> None:
+        self.frames += 1
+        self.fp_total += match.n_fp
+        self.frames_with_fp += int(match.n_fp > 0)
+        for o in objects:
+            self._dist.append(o.distance_m)
+            self._hpx.append(o.height_px)
+            self._hit.append(o.instance_id in match.detected)
+
+    @property
+    def objects(self) -> int:
+        return len(self._hit)
+
+    def summary(self) -> dict:
+        hits = np.asarray(self._hit, bool)
+        dist = np.asarray(self._dist, np.float64)
+        hpx = np.asarray(self._hpx, np.float64)
+        return {
+            "detection_rate": float(hits.mean()) if hits.size else 0.0,
+            "fp_per_frame": self.fp_total / self.frames if self.frames else 0.0,
+            "frames_with_fp": self.frames_with_fp / self.frames if self.frames else 0.0,
+            "objects": int(hits.size),
+            "detected": int(hits.sum()),
+            "false_positives": int(self.fp_total),
+            "by_distance": _binned(dist, hits, DISTANCE_BINS_M, "m"),
+            "by_height_px": _binned(hpx, hits, HEIGHT_BINS_PX, "px"),
+        }
+
+
+class ThresholdSweep:
+    """Detection rate and FP per frame of a confidence-scored method over a range of thresholds.
+
+    Per frame it keeps, for every ground-truth object, the best confidence of a true positive
+    credited to it, and the confidences of the false positives; a threshold then decides both.
+    """
+
+    def __init__(self) -> None:
+        self.frames = 0
+        self._obj_best: list[float] = []
+        self._fp_conf: list[np.ndarray] = []
+
+    def add(self, match: FrameMatch, confidence: np.ndarray, objects: list[GtObject]) -> None:
+        conf = np.asarray(confidence, np.float64)
+        if conf.shape != match.tp.shape:
+            raise ValueError(f"confidence has {conf.shape} entries, the match {match.tp.shape}")
+        self.frames += 1
+        for o in objects:
+            sel = match.tp & (match.instance == o.instance_id)
+            self._obj_best.append(float(conf[sel].max()) if sel.any() else -np.inf)
+        self._fp_conf.append(conf[match.fp])
+
+    def curve(self, thresholds) -> list[dict]:
+        best = np.asarray(self._obj_best, np.float64)
+        out = []
+        for t in thresholds:
+            n_fp = [int((c >= t).sum()) for c in self._fp_conf]
+            out.append({
+                "p_thresh": float(t),
+                "detection_rate": float((best >= t).mean()) if best.size else 0.0,
+                "fp_per_frame": float(np.sum(n_fp)) / self.frames if self.frames else 0.0,
+                "frames_with_fp": float(np.mean([n > 0 for n in n_fp])) if self.frames else 0.0,
+            })
+        return out

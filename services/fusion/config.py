@@ -1,0 +1,29 @@
+"""Configuration of the fusion (paper §III-C); every constant of the scheme is a field here."""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class FusionConfig(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    # correspondence of a UON and an FPHT stixel: intersection over the smaller area
+    overlap_min: float = Field(0.5, ge=0.0, le=1.0, description="overlap for two stixels to correspond")
+    # eqs. 1-2
+    p_prior: float = Field(0.5, gt=0.0, lt=1.0, description="p_UOpr, prior probability of an obstacle stixel")
+    p_thresh: float = Field(0.7, ge=0.0, le=1.0, description="fused confidence a stixel must reach to be reported")
+    # eq. 4 and the clustering prior multiplied onto it
+    p_fpht_missing: float = Field(0.5, gt=0.0, lt=1.0, description="p(S_FPHT) where no FPHT stixel exists")
+    prior_points_turn: float = Field(10.0, ge=0.0, description="point count where the FPHT prior is 0.5")
+    prior_points_scale: float = Field(3.0, gt=0.0, description="sigmoid scale of the point-count prior, points")
+    prior_height_turn_m: float = Field(0.10, ge=0.0, description="stixel height where the FPHT prior is 0.5, m")
+    prior_height_scale_m: float = Field(0.03, gt=0.0, description="sigmoid scale of the height prior, m")
+    # eqs. 5-7
+    sigma_d_px: float = Field(1.0, gt=0.0, description="disparity noise scale of the energies, px")
+    min_valid_disparity_rows: int = Field(2, ge=1, description="rows with a valid disparity needed for p(D); else 0.5")
+    # numerical guard for the product in eq. 1 (no cue is allowed to be certain)
+    p_clip: float = Field(1e-4, gt=0.0, lt=0.5, description="cues are clipped to [p_clip, 1 - p_clip]")
+    # node: join of the four inputs by frame_id
+    deadline_ms: float = Field(250.0, gt=0.0, le=10_000.0, description="wait for missing inputs, ms after the first")
+    max_pending_frames: int = Field(32, ge=1, le=1024, description="frames held open at once; older ones are closed")

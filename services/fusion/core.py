@@ -1,0 +1,224 @@
+"""AND / OR / probabilistic fusion of UON and FPHT stixels (paper §III-C, eqs. 1-7).
+
+Everything here is a pure function on stixel columns (:mod:`services.common.stixels`) and arrays
+on one common grid: the processing resolution of the disparity map. Stixel pixel fields, the heat
+map ``probs`` (3, H, W) and ``disparity`` (H, W) all refer to that grid.
+
+Correspondence: a UON and an FPHT stixel correspond when their intersection covers at least
+``overlap_min`` of the smaller one (:func:`services.common.stixels.overlap_fraction`). On
+duplicates the FPHT stixel is kept (the paper's rule) and marked with both channels.
+
+Reading of the equations:
+
+* **eq. 3** (UON): ``p(S_UON)`` is the mean of ``p(obstacle) + p(background)`` over the stixel's
+  pixels; computed from the heat map for every OR stixel, also where UON reported none.
+* **eq. 4** (FPHT): ``llr`` is the stixel's mean log likelihood ratio with the sign convention
+  ``llr = log L(free) - log L(obstacle)`` (negative for obstacles), so ``1 / (1 + exp(llr))`` is
+  high on obstacles. It is multiplied by the clustering prior
+  ``σ((n - n₀)/s_n) · σ((h - h₀)/s_h)`` with turning points n₀ = 10 points and h₀ = 10 cm.
+  Stixels without an FPHT part get the neutral ``p_fpht_missing`` = 0.5.
+* **eqs. 5-7** (disparity): ``i`` runs over the stixel's rows; ``d_i`` is the mean valid (> 0)
+  disparity of row ``i`` across the stixel's width and ``h_S`` the number of such rows.
+  ``e_o = Σ|d_i - d̄| / h_S`` (constant disparity: a fronto-parallel obstacle) and
+  ``e_f = Σ|d_i - (d̄ + Δd·(r_i - r_ctr))| / h_S``: the paper prints ``Δd(r_ctr - r)`` without
+  ``d̄``; we read the free-space model as the stixel's mean disparity plus the road slant around
+  the centre row (disparity grows downwards, ``Δd = B/H`` px per row, scale-free). ``r_ctr`` is the
+  mean of the rows with valid disparity, which is the centre row when all rows are valid and keeps
+  the model centred on ``d̄`` otherwise. ``p(D) = 1 / (1 + exp((e_o - e_f) / σ_d))`` with
+  σ_d = 1 px; 0.5 when fewer than ``min_valid_disparity_rows`` rows have disparity.
+* **eqs. 1-2**: ``p(S) = N·Πp_k`` with ``N = p_UOpr / (p_UOpr·Πp_k + (1 - p_UOpr)·Π(1 - p_k))``,
+  evaluated in log-odds form (identical, and stable), every cue clipped to
+  ``[p_clip, 1 - p_clip]``.
+
+:func:`fuse_prob` keeps every OR candidate with its confidence; the caller applies ``p_thresh``
+(so the evaluation can sweep it for Fig. 6).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from proto.messages import CHANNEL_FPHT, CHANNEL_UON, CameraModel
+from services.common.geometry import road_slant
+from services.common.stixels import concat, count, make_columns, overlap_fraction, select
+from services.fusion.config import FusionConfig
+
+
+def _sigmoid(x):
+    return 1.0 / (1.0 + np.exp(-np.asarray(x, np.float64)))
+
+
+def correspondence(uon: dict, fpht: dict, overlap_min: float) -> tuple[np.ndarray, np.ndarray]:
+    """(UON stixels with an FPHT partner, FPHT stixels with a UON partner), two bool arrays."""
+    nu, nf = count(uon), count(fpht)
+    if nu == 0 or nf == 0:
+        return np.zeros(nu, bool), np.zeros(nf, bool)
+    ov = overlap_fraction(uon, fpht) >= overlap_min
+    return ov.any(axis=1), ov.any(axis=0)
+
+
+def _tagged(cols: dict, bits) -> dict:
+    out = {k: v.copy() for k, v in cols.items()}
+    out["channels"] = np.broadcast_to(np.asarray(bits, np.int32), (count(cols),)).copy()
+    return out
+
+
+def fuse_and(uon: dict, fpht: dict, cfg: FusionConfig = FusionConfig()) -> dict:
+    """FPHT stixels that have a corresponding UON stixel (channels UON | FPHT), confidence 1."""
+    _, f_hit = correspondence(uon, fpht, cfg.overlap_min)
+    out = _tagged(select(fpht, f_hit), CHANNEL_UON | CHANNEL_FPHT)
+    out["confidence"][:] = 1.0
+    return out
+
+
+def fuse_or(uon: dict, fpht: dict, cfg: FusionConfig = FusionConfig()) -> dict:
+    """All FPHT stixels (with the UON bit where a UON stixel corresponds) then the UON stixels
+    without an FPHT partner; confidence 1."""
+    u_hit, f_hit = correspondence(uon, fpht, cfg.overlap_min)
+    f_bits = np.where(f_hit, CHANNEL_UON | CHANNEL_FPHT, CHANNEL_FPHT)
+    out = concat(_tagged(fpht, f_bits), _tagged(select(uon, ~u_hit), CHANNEL_UON))
+    out["confidence"][:] = 1.0
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# per-stixel sums over rows, vectorised across stixels
+
+
+def _rows_matrix(cols: dict, shape: tuple[int, int]):
+    """Row indices (n, R) of every stixel (R = tallest stixel), a mask of the real ones, and the
+    clipped half-open column range (u0, u1)."""
+    h, w = shape
+    v0 = np.clip(cols["v_top"].astype(np.int64), 0, h - 1)
+    v1 = np.clip(cols["v_bottom"].astype(np.int64), 0, h - 1)
+    u0 = np.clip(cols["u"].astype(np.int64), 0, w)
+    u1 = np.clip(cols["u"].astype(np.int64) + cols["width"].astype(np.int64), 0, w)
+    tallest = int((v1 - v0).max()) + 1 if len(v0) else 1
+    rows = v0[:, None] + np.arange(tallest)[None, :]
+    inside = (rows <= v1[:, None]) & (u1 > u0)[:, None]
+    return np.minimum(rows, h - 1), inside, u0, u1
+
+
+def _row_sums(image: np.ndarray, rows, u0, u1) -> np.ndarray:
+    """Sum of ``image`` over columns [u0, u1) for each (stixel, row) pair, (n, R)."""
+    cs = np.zeros((image.shape[0], image.shape[1] + 1), np.float64)
+    np.cumsum(image, axis=1, out=cs[:, 1:])
+    return cs[rows, u1[:, None]] - cs[rows, u0[:, None]]
+
+
+def _check_grid(cols: dict, probs: np.ndarray | None, disparity: np.ndarray) -> None:
+    if disparity.ndim != 2:
+        raise ValueError(f"disparity must be (H, W), got shape {disparity.shape}")
+    if probs is not None and (probs.ndim != 3 or probs.shape[0] != 3 or probs.shape[1:] != disparity.shape):
+        raise ValueError(f"probs must be (3, H, W) on the disparity grid {disparity.shape}, got {probs.shape}")
+    bad = (cols["width"] <= 0) | (cols["v_bottom"] < cols["v_top"])
+    if bad.any():
+        raise ValueError(f"{int(bad.sum())} stixels have width <= 0 or v_bottom < v_top")
+
+
+def p_uon(cols: dict, probs: np.ndarray) -> np.ndarray:
+    """Eq. 3: mean of p(obstacle) + p(background) over each stixel, (n,) float64.
+
+    Args:
+        cols: stixel columns on the grid of ``probs``.
+        probs: (3, H, W) float, channels ``UON_CLASSES`` (free space, obstacle, background).
+    """
+    _check_grid(cols, probs, probs[0])
+    if count(cols) == 0:
+        return np.zeros(0)
+    rows, inside, u0, u1 = _rows_matrix(cols, probs.shape[1:])
+    nonfree = np.asarray(probs[1], np.float64) + np.asarray(probs[2], np.float64)
+    s = np.where(inside, _row_sums(nonfree, rows, u0, u1), 0.0).sum(axis=1)
+    area = inside.sum(axis=1) * (u1 - u0)
+    return np.where(area > 0, s / np.maximum(area, 1), 0.5)
+
+
+def fpht_prior(n_points, height_m, cfg: FusionConfig = FusionConfig()) -> np.ndarray:
+    """Clustering prior of an FPHT stixel: σ((n - n₀)/s_n) · σ((h - h₀)/s_h), each 0.5 at its turning point."""
+    return (_sigmoid((np.asarray(n_points, np.float64) - cfg.prior_points_turn) / cfg.prior_points_scale)
+            * _sigmoid((np.asarray(height_m, np.float64) - cfg.prior_height_turn_m) / cfg.prior_height_scale_m))
+
+
+def p_fpht(cols: dict, cfg: FusionConfig = FusionConfig()) -> np.ndarray:
+    """Eq. 4 times the prior for stixels with the FPHT channel bit; ``p_fpht_missing`` elsewhere."""
+    llr = np.clip(cols["llr"].astype(np.float64), -50.0, 50.0)
+    p = 1.0 / (1.0 + np.exp(llr)) * fpht_prior(cols["n_points"], cols["height_m"], cfg)
+    return np.where((cols["channels"] & CHANNEL_FPHT) != 0, p, cfg.p_fpht_missing)
+
+
+def disparity_energies(cols: dict, disparity: np.ndarray, slant_px_per_row: float,
+                       min_rows: int = 2) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Eqs. 5-6: (e_o, e_f, rows with disparity) per stixel; energies NaN where rows < ``min_rows``.
+
+    Args:
+        disparity: (H, W) px, 0 = invalid.
+        slant_px_per_row: Δd, the road's disparity change per image row (B/H).
+    """
+    _check_grid(cols, None, disparity)
+    n = count(cols)
+    if n == 0:
+        return np.zeros(0), np.zeros(0), np.zeros(0, np.int64)
+    rows, inside, u0, u1 = _rows_matrix(cols, disparity.shape)
+    d = np.asarray(disparity, np.float64)
+    valid = np.isfinite(d) & (d > 0)
+    dsum = _row_sums(np.where(valid, d, 0.0), rows, u0, u1)
+    dcnt = _row_sums(valid.astype(np.float64), rows, u0, u1)
+    ok = inside & (dcnt > 0.5)
+    n_rows = ok.sum(axis=1)
+    row_d = np.where(ok, dsum / np.maximum(dcnt, 1.0), 0.0)
+    denom = np.maximum(n_rows, 1)
+    d_mean = row_d.sum(axis=1) / denom
+    r_ctr = np.where(ok, rows, 0).sum(axis=1) / denom
+    e_o = np.where(ok, np.abs(row_d - d_mean[:, None]), 0.0).sum(axis=1) / denom
+    free_model = d_mean[:, None] + slant_px_per_row * (rows - r_ctr[:, None])
+    e_f = np.where(ok, np.abs(row_d - free_model), 0.0).sum(axis=1) / denom
+    enough = n_rows >= min_rows
+    return np.where(enough, e_o, np.nan), np.where(enough, e_f, np.nan), n_rows
+
+
+def p_disp(cols: dict, disparity: np.ndarray, camera: CameraModel, cfg: FusionConfig = FusionConfig()) -> np.ndarray:
+    """Eq. 7: 1 / (1 + exp((e_o - e_f) / σ_d)); 0.5 where the stixel has too little disparity."""
+    e_o, e_f, _ = disparity_energies(cols, disparity, road_slant(camera), cfg.min_valid_disparity_rows)
+    with np.errstate(invalid="ignore"):
+        p = 1.0 / (1.0 + np.exp(np.clip((e_o - e_f) / cfg.sigma_d_px, -50.0, 50.0)))
+    return np.where(np.isnan(p), 0.5, p)
+
+
+def combine(cues: list[np.ndarray], p_prior: float, p_clip: float = 1e-4) -> np.ndarray:
+    """Eqs. 1-2: Bayesian combination of independent cues under the prior ``p_prior``."""
+    logit = np.full(np.broadcast(*cues).shape if cues else (), np.log(p_prior / (1.0 - p_prior)))
+    for p in cues:
+        q = np.clip(np.asarray(p, np.float64), p_clip, 1.0 - p_clip)
+        logit = logit + np.log(q) - np.log1p(-q)
+    return _sigmoid(logit)
+
+
+def fuse_prob(uon: dict, fpht: dict, probs: np.ndarray, disparity: np.ndarray, camera: CameraModel,
+              cfg: FusionConfig = FusionConfig()) -> dict:
+    """The OR candidates with ``p_uon``, ``p_fpht``, ``p_disp`` and the fused ``confidence``.
+
+    No threshold is applied: ``select(out, out["confidence"] >= cfg.p_thresh)`` is the reported set.
+
+    Args:
+        uon, fpht: stixel columns on the disparity grid.
+        probs: (3, H, W) float heat map on the disparity grid, channels free space, obstacle, background.
+        disparity: (H, W) float px, 0 invalid.
+        camera: the rig at the disparity's resolution.
+    """
+    cands = fuse_or(uon, fpht, cfg)
+    _check_grid(cands, probs, disparity)
+    if count(cands) == 0:
+        return make_columns(0)
+    pu = p_uon(cands, probs)
+    pf = p_fpht(cands, cfg)
+    pd = p_disp(cands, disparity, camera, cfg)
+    cands["p_uon"] = pu.astype(np.float32)
+    cands["p_fpht"] = pf.astype(np.float32)
+    cands["p_disp"] = pd.astype(np.float32)
+    cands["confidence"] = combine([pu, pf, pd], cfg.p_prior, cfg.p_clip).astype(np.float32)
+    return cands
+
+
+def above_threshold(cols: dict, p_thresh: float) -> dict:
+    """The stixels whose confidence reaches ``p_thresh``."""
+    return select(cols, cols["confidence"] >= p_thresh)

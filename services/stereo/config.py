@@ -1,0 +1,51 @@
+"""Configuration of the stereo (SGM) service: every OpenCV StereoSGBM parameter, with ranges."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+SgbmMode = Literal["sgbm_3way", "sgbm", "hh", "hh4"]
+
+
+class StereoConfig(BaseModel):
+    """SGM disparity settings. Disparities are in pixels at ``processing_width``."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    processing_width: int = Field(1024, ge=64, le=4096, description="width the pair is resized to, px")
+    min_disparity: int = Field(0, ge=0, le=256, description="smallest disparity searched, px")
+    num_disparities: int = Field(
+        64, ge=16, le=512,
+        description="number of disparities searched, px (multiple of 16); 64 covers the road down to "
+                    "the bottom row and obstacles from 5 m at 1024 px for the Lost and Found rig")
+    block_size: int = Field(5, ge=1, le=15, description="matching block side, px (odd)")
+    p1: int = Field(200, ge=0, description="SGM penalty for a disparity change of 1 px (8·block²)")
+    p2: int = Field(800, ge=1, description="SGM penalty for larger disparity changes (32·block²); > p1")
+    pre_filter_cap: int = Field(63, ge=1, le=63, description="clip of the x-derivative prefilter")
+    uniqueness_ratio: int = Field(10, ge=0, le=100, description="best cost must beat the second by this %")
+    disp12_max_diff: int = Field(1, ge=-1, le=64,
+                                 description="OpenCV's internal left-right check tolerance, px; -1 = off")
+    speckle_window_size: int = Field(100, ge=0, le=10000,
+                                     description="largest speckle (px area) removed; 0 = no speckle filter")
+    speckle_range: int = Field(2, ge=0, le=64, description="disparity variation inside one speckle, px")
+    mode: SgbmMode = Field("sgbm_3way", description="sgbm_3way | sgbm (5 paths) | hh (8 paths) | hh4")
+    lr_check: bool = Field(False, description="explicit left-right check with a second SGM run (2× time)")
+    lr_max_diff_px: float = Field(1.0, gt=0, le=16, description="tolerance of the explicit left-right check, px")
+    rows_from_horizon_margin_px: int | None = Field(
+        32, ge=0, le=4096,
+        description="match only rows below (flat-road horizon − margin); rows above stay invalid (0). "
+                    "Road obstacles lower than the camera lie below the horizon. None = whole image")
+
+    @model_validator(mode="after")
+    def _check(self) -> "StereoConfig":
+        if self.num_disparities % 16:
+            raise ValueError(f"num_disparities must be a multiple of 16, got {self.num_disparities}")
+        if self.block_size % 2 == 0:
+            raise ValueError(f"block_size must be odd, got {self.block_size}")
+        if self.p2 <= self.p1:
+            raise ValueError(f"p2 ({self.p2}) must be larger than p1 ({self.p1})")
+        if self.min_disparity + self.num_disparities >= self.processing_width:
+            raise ValueError("min_disparity + num_disparities must be smaller than processing_width")
+        return self

@@ -1,0 +1,79 @@
+"""`lostcargo bench [SECTION ...]`: one JSON document of timings, medians over repetitions.
+
+Each section is a function returning ``{figure_with_unit: value, ...}``; a section whose code is not
+in this build says so instead of inventing figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import os
+import platform
+import sys
+import time
+
+# section -> "module:function"
+SECTIONS: dict[str, str] = {
+    "bus": "services.bench.bus:bench_bus",
+    "stereo": "services.stereo.bench:bench_stereo",
+    "fpht": "services.fpht.bench:bench_fpht",
+    "uon": "services.uon.bench:bench_uon",
+    "fusion": "services.fusion.bench:bench_fusion",
+    "stixels": "services.stixels.bench:bench_stixels",
+    "pipeline": "services.up.bench:bench_pipeline",
+    "network": "services.bench.network:bench_network",
+}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("sections", nargs="*", metavar="SECTION", help=f"any of {', '.join(SECTIONS)} (default all)")
+    parser.add_argument("--out", default=None, help="also write the JSON to this file")
+
+
+def machine() -> dict:
+    info = {"python": platform.python_version(), "platform": platform.platform(), "cpus": os.cpu_count()}
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    info["cpu"] = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    try:
+        info["load_avg_1m"] = os.getloadavg()[0]
+    except OSError:
+        pass
+    return info
+
+
+def run_section(name: str) -> dict:
+    module, _, func = SECTIONS[name].partition(":")
+    try:
+        fn = getattr(importlib.import_module(module), func)
+    except (ModuleNotFoundError, AttributeError) as exc:
+        return {"skipped": f"not in this build ({exc})"}
+    t0 = time.perf_counter()
+    result = fn()
+    result["section_wall_s"] = round(time.perf_counter() - t0, 2)
+    return result
+
+
+def run(args: argparse.Namespace) -> int:
+    unknown = [s for s in args.sections if s not in SECTIONS]
+    if unknown:
+        print(f"unknown bench sections {unknown}; known: {list(SECTIONS)}", file=sys.stderr)
+        return 2
+    doc: dict = {}
+    for name in args.sections or list(SECTIONS):
+        print(f"bench: {name} ...", file=sys.stderr, flush=True)
+        doc[name] = run_section(name)
+    doc["machine"] = machine()
+    text = json.dumps(doc, indent=2)
+    print(text)
+    if args.out:
+        with open(args.out, "w") as f:
+            f.write(text + "\n")
+    return 0

@@ -24,6 +24,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "eval": ("services.eval.command", "object-level evaluation (Table I, Figs. 4-6)"),
     "bench": ("services.bench.command", "timings as JSON (medians over repetitions)"),
     "gateway": ("services.gateway.command", "run the FastAPI gateway"),
+    "certs": ("services.deploy.certs_command", "make a CA and per-node TLS certificates for a test fleet"),
 }
 
 

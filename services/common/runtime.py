@@ -34,7 +34,8 @@ from pydantic import BaseModel, ValidationError
 from proto import ProtoError
 from proto import messages as m
 from proto import streams
-from proto.schema import decode, encode
+from proto.codec import decode_obj
+from proto.schema import decode, encode, from_obj
 from services import __version__
 
 log = logging.getLogger(__name__)
@@ -62,13 +63,16 @@ class _Inbox:
         self._cond = threading.Condition()
         self._seq = itertools.count()
         self.skipped = collections.Counter()
+        # overwritten payloads wait here until the loop reports them as FrameDropped
+        self.overwritten: collections.deque[tuple[str, bytes]] = collections.deque(maxlen=256)
 
     def put(self, stream: str, payload: bytes, key: str) -> None:
         with self._cond:
             q = self._queues[stream]
             if len(q) >= self._depth[stream]:
-                q.popleft()
+                _, old, _ = q.popleft()
                 self.skipped[stream] += 1
+                self.overwritten.append((stream, old))
             q.append((next(self._seq), payload, key))
             self._cond.notify()
 
@@ -113,6 +117,7 @@ class Service:
     name: ClassVar[str]
     config_model: ClassVar[type[BaseModel]]
     inputs: ClassVar[list[Input]] = []
+    idle_wait_s: ClassVar[float] = 0.05  # how long the loop waits for a message before calling tick()
 
     def __init__(self, session: zenoh.Session, *, vehicle: str = streams.DEFAULT_VEHICLE,
                  instance: str | None = None, config: BaseModel | dict | None = None):
@@ -150,7 +155,7 @@ class Service:
         raise NotImplementedError
 
     def tick(self) -> None:
-        """Called about every 50 ms between messages (deadlines, sources that produce on a timer)."""
+        """Called at least every ``idle_wait_s`` (deadlines, sources that produce on a timer)."""
 
     def status_extra(self) -> dict[str, Any]:
         return {}
@@ -196,9 +201,10 @@ class Service:
             self._publish_status()
             next_status = time.monotonic() + STATUS_PERIOD_S
             while not self._stop.is_set():
-                item = self._inbox.get(timeout=0.05)
+                item = self._inbox.get(timeout=self.idle_wait_s)
                 if item is not None:
                     self._dispatch(*item)
+                self._report_skipped()
                 self._safe_tick()
                 if time.monotonic() >= next_status:
                     self._publish_status()
@@ -251,6 +257,17 @@ class Service:
             return
         self._latency_ms.append((time.perf_counter() - t0) * 1e3)
         self._handled_at.append(time.monotonic())
+
+    def _report_skipped(self) -> None:
+        """A frame a newer one overwrote in the inbox is given up with a reason, never silently."""
+        while self._inbox.overwritten:
+            stream, payload = self._inbox.overwritten.popleft()
+            header = _peek_header(payload)
+            if header is None:  # garbage: counted as skipped; it never had a frame identity
+                continue
+            self.publish("dropped", m.FrameDropped(header=header, stage=self.name,
+                                                   reason=f"skipped: a newer message arrived on {stream}"),
+                         stage=self.name)
 
     def _safe_tick(self) -> None:
         try:
@@ -315,6 +332,15 @@ class Service:
 
     def _publish_status(self) -> None:
         self.publish("status", self.status(), service=self.name, instance=self.instance)
+
+
+def _peek_header(payload: bytes) -> m.Header | None:
+    """The header of a payload without validating its arrays (cheap: they stay views)."""
+    try:
+        obj = decode_obj(payload)
+        return from_obj(obj["header"], m.Header, "header")
+    except (ProtoError, KeyError, TypeError):
+        return None
 
 
 def _validation_text(exc: ValidationError) -> str:

@@ -112,6 +112,42 @@ def stixel_rects(cols: dict[str, np.ndarray], shape: tuple[int, int]) -> tuple[n
     return u0, np.maximum(u1, u0), v0, np.maximum(v1, v0)
 
 
+class FrameTruth:
+    """One frame's label images prepared for judging any number of stixel sets (the masks and
+    their integral images are computed once)."""
+
+    def __init__(self, labels: np.ndarray, instances: np.ndarray, band_px: float,
+                 cfg: MetricConfig = MetricConfig()) -> None:
+        _check_images(labels, instances)
+        self.shape = labels.shape
+        self.instances = instances
+        self.cfg = cfg
+        free, self.obstacle = evaluation_masks(labels, band_px)
+        self._ii_free = _integral(free)
+        self._ii_obst = _integral(self.obstacle)
+
+    def match(self, cols: dict[str, np.ndarray]) -> FrameMatch:
+        """Judge the stixels ``cols`` (label-image pixels)."""
+        u0, u1, v0, v1 = stixel_rects(cols, self.shape)
+        area = ((u1 - u0) * (v1 - v0)).astype(np.float64)
+        some = area > 0
+        denom = np.maximum(area, 1)
+        free_frac = np.where(some, _rect_sums(self._ii_free, u0, u1, v0, v1) / denom, 0.0)
+        obst_frac = np.where(some, _rect_sums(self._ii_obst, u0, u1, v0, v1) / denom, 0.0)
+        tp = some & (obst_frac > self.cfg.tp_overlap)
+        fp = some & (free_frac > self.cfg.fp_overlap) & ~tp
+        credited = np.zeros(len(area), np.int64)
+        for i in np.flatnonzero(tp):
+            box = (slice(v0[i], v1[i]), slice(u0[i], u1[i]))
+            ids = self.instances[box][self.obstacle[box]]
+            ids = ids[ids > 0]
+            if ids.size:
+                uniq, counts = np.unique(ids, return_counts=True)
+                credited[i] = int(uniq[np.argmax(counts)])
+        return FrameMatch(tp=tp, fp=fp, instance=credited, free_fraction=free_frac, obstacle_fraction=obst_frac,
+                          detected={int(k) for k in credited[credited > 0]})
+
+
 def match_frame(cols: dict[str, np.ndarray], labels: np.ndarray, instances: np.ndarray,
                 band_px: float, cfg: MetricConfig = MetricConfig()) -> FrameMatch:
     """Judge the stixels ``cols`` (label-image pixels) of one frame.
@@ -122,26 +158,7 @@ def match_frame(cols: dict[str, np.ndarray], labels: np.ndarray, instances: np.n
         instances: (H, W) int instance ids (class·1000 + index, 0 none).
         band_px: width of the ignore band around obstacles, pixels (see :func:`ignore_band_px`).
     """
-    _check_images(labels, instances)
-    free, obstacle = evaluation_masks(labels, band_px)
-    u0, u1, v0, v1 = stixel_rects(cols, labels.shape)
-    area = ((u1 - u0) * (v1 - v0)).astype(np.float64)
-    n = len(area)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        free_frac = np.where(area > 0, _rect_sums(_integral(free), u0, u1, v0, v1) / np.maximum(area, 1), 0.0)
-        obst_frac = np.where(area > 0, _rect_sums(_integral(obstacle), u0, u1, v0, v1) / np.maximum(area, 1), 0.0)
-    tp = (area > 0) & (obst_frac > cfg.tp_overlap)
-    fp = (area > 0) & (free_frac > cfg.fp_overlap) & ~tp
-    credited = np.zeros(n, np.int64)
-    for i in np.flatnonzero(tp):
-        crop = instances[v0[i]:v1[i], u0[i]:u1[i]][obstacle[v0[i]:v1[i], u0[i]:u1[i]]]
-        crop = crop[crop > 0]
-        if crop.size:
-            ids, counts = np.unique(crop, return_counts=True)
-            credited[i] = int(ids[np.argmax(counts)])
-    detected = {int(k) for k in credited[credited > 0]}
-    return FrameMatch(tp=tp, fp=fp, instance=credited, free_fraction=free_frac.astype(np.float64),
-                      obstacle_fraction=obst_frac.astype(np.float64), detected=detected)
+    return FrameTruth(labels, instances, band_px, cfg).match(cols)
 
 
 def instance_distance_m(disparity_px: np.ndarray, mask: np.ndarray, fx_px: float, baseline_m: float,

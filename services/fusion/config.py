@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import BaseModel, ConfigDict, Field
 
 
@@ -15,6 +17,9 @@ class FusionConfig(BaseModel):
     p_thresh: float = Field(0.7, ge=0.0, le=1.0, description="fused confidence a stixel must reach to be reported")
     # eq. 4 and the clustering prior multiplied onto it
     p_fpht_missing: float = Field(0.5, gt=0.0, lt=1.0, description="p(S_FPHT) where no FPHT stixel exists")
+    fpht_prior_mode: Literal["multiply", "shrink"] = Field(
+        "multiply", description="multiply: p = eq.4 · prior (the paper); shrink: p = 0.5 + (eq.4 - 0.5) · prior, "
+                                "a weak cluster then counts as no evidence instead of evidence of free space")
     prior_points_turn: float = Field(10.0, ge=0.0, description="point count where the FPHT prior is 0.5")
     prior_points_scale: float = Field(3.0, gt=0.0, description="sigmoid scale of the point-count prior, points")
     prior_height_turn_m: float = Field(0.10, ge=0.0, description="stixel height where the FPHT prior is 0.5, m")

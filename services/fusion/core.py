@@ -16,7 +16,9 @@ Reading of the equations:
   ``llr = log L(free) - log L(obstacle)`` (negative for obstacles), so ``1 / (1 + exp(llr))`` is
   high on obstacles. It is multiplied by the clustering prior
   ``σ((n - n₀)/s_n) · σ((h - h₀)/s_h)`` with turning points n₀ = 10 points and h₀ = 10 cm.
-  Stixels without an FPHT part get the neutral ``p_fpht_missing`` = 0.5.
+  Stixels without an FPHT part get the neutral ``p_fpht_missing`` = 0.5. With
+  ``fpht_prior_mode = "shrink"`` the prior instead pulls eq. 4 towards 0.5
+  (``0.5 + (p - 0.5)·prior``): a weak cluster is then no evidence rather than evidence of free space.
 * **eqs. 5-7** (disparity): ``i`` runs over the stixel's rows; ``d_i`` is the mean valid (> 0)
   disparity of row ``i`` across the stixel's width and ``h_S`` the number of such rows.
   ``e_o = Σ|d_i - d̄| / h_S`` (constant disparity: a fronto-parallel obstacle) and
@@ -100,10 +102,38 @@ def _rows_matrix(cols: dict, shape: tuple[int, int]):
 
 
 def _row_sums(image: np.ndarray, rows, u0, u1) -> np.ndarray:
-    """Sum of ``image`` over columns [u0, u1) for each (stixel, row) pair, (n, R)."""
-    cs = np.zeros((image.shape[0], image.shape[1] + 1), np.float64)
-    np.cumsum(image, axis=1, out=cs[:, 1:])
-    return cs[rows, u1[:, None]] - cs[rows, u0[:, None]]
+    """Sum of ``image`` over columns [u0, u1) for each (stixel, row) pair, (n, R).
+
+    Small stixel sets gather their pixels directly; large ones (many, tall and wide stixels) go
+    through one cumulative sum over the rows they touch, whichever touches fewer pixels.
+    """
+    n, r = rows.shape
+    widest = int((u1 - u0).max()) if n else 0
+    lo, hi = int(rows.min()), int(rows.max()) + 1
+    if n * r * widest <= (hi - lo) * image.shape[1]:
+        cols = u0[:, None] + np.arange(widest)[None, :]
+        inside = cols < u1[:, None]
+        vals = image[rows[:, :, None], np.minimum(cols, image.shape[1] - 1)[:, None, :]]
+        return np.where(inside[:, None, :], vals, 0).sum(axis=2, dtype=np.float64)
+    cs = np.zeros((hi - lo, image.shape[1] + 1), np.float64)
+    np.cumsum(image[lo:hi], axis=1, out=cs[:, 1:])
+    return cs[rows - lo, u1[:, None]] - cs[rows - lo, u0[:, None]]
+
+
+def _valid_row_sums(d: np.ndarray, rows, u0, u1) -> tuple[np.ndarray, np.ndarray]:
+    """Per (stixel, row): sum and count of the valid (finite, > 0) disparities in [u0, u1)."""
+    n, r = rows.shape
+    widest = int((u1 - u0).max()) if n else 0
+    lo, hi = int(rows.min()), int(rows.max()) + 1
+    if n * r * widest <= (hi - lo) * d.shape[1]:
+        cols = u0[:, None] + np.arange(widest)[None, :]
+        vals = d[rows[:, :, None], np.minimum(cols, d.shape[1] - 1)[:, None, :]].astype(np.float64)
+        ok = (cols < u1[:, None])[:, None, :] & np.isfinite(vals) & (vals > 0)
+        return np.where(ok, vals, 0.0).sum(axis=2), ok.sum(axis=2).astype(np.float64)
+    band = d[lo:hi].astype(np.float64)
+    valid = np.isfinite(band) & (band > 0)
+    return (_row_sums(np.where(valid, band, 0.0), rows - lo, u0, u1),
+            _row_sums(valid.astype(np.float64), rows - lo, u0, u1))
 
 
 def _check_grid(cols: dict, probs: np.ndarray | None, disparity: np.ndarray) -> None:
@@ -121,14 +151,17 @@ def p_uon(cols: dict, probs: np.ndarray) -> np.ndarray:
 
     Args:
         cols: stixel columns on the grid of ``probs``.
-        probs: (3, H, W) float, channels ``UON_CLASSES`` (free space, obstacle, background).
+        probs: (3, H, W) float probabilities, or uint8 p · 255 (as on the bus), channels
+            ``UON_CLASSES`` (free space, obstacle, background).
     """
     _check_grid(cols, probs, probs[0])
     if count(cols) == 0:
         return np.zeros(0)
     rows, inside, u0, u1 = _rows_matrix(cols, probs.shape[1:])
-    nonfree = np.asarray(probs[1], np.float64) + np.asarray(probs[2], np.float64)
-    s = np.where(inside, _row_sums(nonfree, rows, u0, u1), 0.0).sum(axis=1)
+    nonfree = _row_sums(probs[1], rows, u0, u1) + _row_sums(probs[2], rows, u0, u1)
+    if probs.dtype == np.uint8:  # the bus's quantised heat map, p · 255
+        nonfree *= 1.0 / 255.0
+    s = np.where(inside, nonfree, 0.0).sum(axis=1)
     area = inside.sum(axis=1) * (u1 - u0)
     return np.where(area > 0, s / np.maximum(area, 1), 0.5)
 
@@ -142,7 +175,9 @@ def fpht_prior(n_points, height_m, cfg: FusionConfig = FusionConfig()) -> np.nda
 def p_fpht(cols: dict, cfg: FusionConfig = FusionConfig()) -> np.ndarray:
     """Eq. 4 times the prior for stixels with the FPHT channel bit; ``p_fpht_missing`` elsewhere."""
     llr = np.clip(cols["llr"].astype(np.float64), -50.0, 50.0)
-    p = 1.0 / (1.0 + np.exp(llr)) * fpht_prior(cols["n_points"], cols["height_m"], cfg)
+    eq4 = 1.0 / (1.0 + np.exp(llr))
+    prior = fpht_prior(cols["n_points"], cols["height_m"], cfg)
+    p = eq4 * prior if cfg.fpht_prior_mode == "multiply" else 0.5 + (eq4 - 0.5) * prior
     return np.where((cols["channels"] & CHANNEL_FPHT) != 0, p, cfg.p_fpht_missing)
 
 
@@ -159,10 +194,8 @@ def disparity_energies(cols: dict, disparity: np.ndarray, slant_px_per_row: floa
     if n == 0:
         return np.zeros(0), np.zeros(0), np.zeros(0, np.int64)
     rows, inside, u0, u1 = _rows_matrix(cols, disparity.shape)
-    d = np.asarray(disparity, np.float64)
-    valid = np.isfinite(d) & (d > 0)
-    dsum = _row_sums(np.where(valid, d, 0.0), rows, u0, u1)
-    dcnt = _row_sums(valid.astype(np.float64), rows, u0, u1)
+    d = np.asarray(disparity)
+    dsum, dcnt = _valid_row_sums(d, rows, u0, u1)
     ok = inside & (dcnt > 0.5)
     n_rows = ok.sum(axis=1)
     row_d = np.where(ok, dsum / np.maximum(dcnt, 1.0), 0.0)
@@ -193,25 +226,58 @@ def combine(cues: list[np.ndarray], p_prior: float, p_clip: float = 1e-4) -> np.
     return _sigmoid(logit)
 
 
-def fuse_prob(uon: dict, fpht: dict, probs: np.ndarray, disparity: np.ndarray, camera: CameraModel,
-              cfg: FusionConfig = FusionConfig()) -> dict:
+def fuse_prob(uon: dict, fpht: dict, probs: np.ndarray | None, disparity: np.ndarray | None,
+              camera: CameraModel, cfg: FusionConfig = FusionConfig()) -> dict:
     """The OR candidates with ``p_uon``, ``p_fpht``, ``p_disp`` and the fused ``confidence``.
 
-    No threshold is applied: ``select(out, out["confidence"] >= cfg.p_thresh)`` is the reported set.
+    No threshold is applied: ``above_threshold(out, cfg.p_thresh)`` is the reported set. A missing
+    input (``probs`` or ``disparity`` None, or empty stixel columns for a channel that did not
+    arrive) makes its cue neutral (0.5), so a degraded frame is fused from what is there.
 
     Args:
         uon, fpht: stixel columns on the disparity grid.
         probs: (3, H, W) float heat map on the disparity grid, channels free space, obstacle, background.
         disparity: (H, W) float px, 0 invalid.
         camera: the rig at the disparity's resolution.
+
+    Example:
+        >>> import numpy as np
+        >>> from proto.messages import CameraModel
+        >>> cam = CameraModel(100.0, 100.0, 50.0, 20.0, 0.2, 1.0, 0.0, 100, 40)
+        >>> uon = make_columns(1, u=[10], width=[4], v_top=[20], v_bottom=[29])
+        >>> probs = np.zeros((3, 40, 100), np.float32); probs[0] = 1.0; probs[:, 20:30, 10:14] = np.reshape([0.2, 0.7, 0.1], (3, 1, 1))
+        >>> disp = np.zeros((40, 100), np.float32); disp[20:30, 10:14] = 8.0
+        >>> out = fuse_prob(uon, make_columns(0), probs, disp, cam)
+        >>> [round(float(out[k][0]), 3) for k in ("p_uon", "p_fpht", "p_disp", "confidence")]
+        [0.8, 0.5, 0.622, 0.868]
     """
-    cands = fuse_or(uon, fpht, cfg)
-    _check_grid(cands, probs, disparity)
-    if count(cands) == 0:
-        return make_columns(0)
-    pu = p_uon(cands, probs)
+    return score_candidates(fuse_or(uon, fpht, cfg), probs, disparity, camera, cfg)
+
+
+def score_candidates(cands: dict, probs: np.ndarray | None, disparity: np.ndarray | None,
+                     camera: CameraModel | None, cfg: FusionConfig = FusionConfig(),
+                     grid_cols: dict | None = None) -> dict:
+    """Cues and fused confidence of given candidates (a copy of ``cands`` with the four fields set).
+
+    ``grid_cols`` are the same candidates on the grid of ``probs`` / ``disparity`` when ``cands``
+    themselves are in other pixels (the node keeps input-image geometry and scores on the grid).
+    """
+    grid = cands if grid_cols is None else grid_cols
+    if count(grid) != count(cands):
+        raise ValueError(f"grid_cols has {count(grid)} stixels, cands {count(cands)}")
+    if disparity is not None:
+        _check_grid(grid, probs, disparity)
+        if camera is None:
+            raise ValueError("a camera at the disparity's resolution is needed for p(D)")
+    elif probs is not None:
+        _check_grid(grid, probs, probs[0])
+    cands = {k: v.copy() for k, v in cands.items()}
+    n = count(cands)
+    if n == 0:
+        return cands
+    pu = p_uon(grid, probs) if probs is not None else np.full(n, 0.5)
     pf = p_fpht(cands, cfg)
-    pd = p_disp(cands, disparity, camera, cfg)
+    pd = p_disp(grid, disparity, camera, cfg) if disparity is not None else np.full(n, 0.5)
     cands["p_uon"] = pu.astype(np.float32)
     cands["p_fpht"] = pf.astype(np.float32)
     cands["p_disp"] = pd.astype(np.float32)

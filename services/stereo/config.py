@@ -33,6 +33,8 @@ class StereoConfig(BaseModel):
     mode: SgbmMode = Field("sgbm_3way", description="sgbm_3way | sgbm (5 paths) | hh (8 paths) | hh4")
     lr_check: bool = Field(False, description="explicit left-right check with a second SGM run (2× time)")
     lr_max_diff_px: float = Field(1.0, gt=0, le=16, description="tolerance of the explicit left-right check, px")
+    wire_float16: bool = Field(False, description="publish the disparity as float16 (half the bytes, ~0.03 px "
+                                                   "precision at 64 px) instead of float32")
     rows_from_horizon_margin_px: int | None = Field(
         32, ge=0, le=4096,
         description="match only rows below (flat-road horizon − margin); rows above stay invalid (0). "

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import pathlib
 import tempfile
+import warnings
 
 import numpy as np
 import torch
@@ -36,7 +37,9 @@ def export_onnx(net: torch.nn.Module, path: str | pathlib.Path, *, metadata: dic
     dummy = torch.zeros(1, 3, *sample_hw)
     with tempfile.TemporaryDirectory(dir=path.parent) as tmp:
         tmp_path = pathlib.Path(tmp) / path.name
-        with torch.no_grad():
+        # the TorchScript exporter: the torch.export-based one needs onnxscript, which we do not ship
+        with torch.no_grad(), warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)
             torch.onnx.export(
                 model, (dummy,), str(tmp_path), dynamo=False, opset_version=OPSET,
                 input_names=[INPUT_NAME], output_names=[OUTPUT_NAME],

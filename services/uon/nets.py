@@ -12,7 +12,9 @@ cropped to their skip input.
 - ``googlenet``: the paper's FCN on a GoogLeNet (Inception v1) encoder, written here from the
   published layer table, with FCN-8s style skip layers (score layers on inception 3b, 4e, 5b) and
   transposed convolutions initialised with bilinear weights. ``width`` scales every channel count
-  (1.0 = the original GoogLeNet widths); no pretrained weights are used.
+  (1.0 = the original GoogLeNet widths); no pretrained weights are used. Batch normalisation
+  after every convolution replaces GoogLeNet's local response normalisation, since we train from
+  scratch; the auxiliary classifiers are left out (they serve ImageNet classification training).
 
 Normalisation (mean/std) is inside the networks so the exported graph takes raw pixel values.
 """

@@ -1,0 +1,86 @@
+"""The camera process: publishes stereo frames from a source at a fixed rate with increasing frame_ids."""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+from proto import messages as m
+from services.camera.config import CameraConfig
+from services.camera.sources import open_source
+from services.common.runtime import Service
+
+
+class CameraNode(Service):
+    name = "camera"
+    config_model = CameraConfig
+    inputs = []
+    idle_wait_s = 0.005  # the camera is driven by its clock, not by inputs
+
+    @staticmethod
+    def config_from_flags(args: argparse.Namespace) -> dict:
+        out = {}
+        if getattr(args, "source", None):
+            out["source"] = args.source
+        if getattr(args, "rate", None):
+            out["rate_hz"] = args.rate
+        if getattr(args, "loop", None):
+            out["loop"] = True
+        return out
+
+    def setup(self) -> None:
+        self.source = open_source(self.config)
+        self.frame_id = 0
+        self.index = 0
+        self.next_due = time.monotonic()
+        self.finished = False
+
+    def on_config(self, new: CameraConfig) -> None:
+        if new.source != self.config.source or new.model_dump(exclude={"rate_hz", "loop", "ground_truth"}) != \
+                self.config.model_dump(exclude={"rate_hz", "loop", "ground_truth"}):
+            source = open_source(new)  # raises when the new source cannot be opened: the old one stays
+            self._close_source()
+            self.source, self.index = source, 0
+        self.next_due = time.monotonic()
+
+    def tick(self) -> None:
+        now = time.monotonic()
+        if self.finished or now < self.next_due:
+            return
+        available = self.source.available()
+        if available == 0:
+            return  # the renderer has not finished its first frame yet
+        if self.index >= available:
+            if not self.source.done:
+                self.index = 0  # loop over what is cached while the rest renders
+            elif self.config.loop:
+                self.index = 0
+            else:
+                self.finished = True
+                return
+        frame = self.source.load(self.index)
+        self.index += 1
+        self.publish("camera.stereo", self.to_message(frame))
+        self.frame_id += 1
+        period = 1.0 / self.config.rate_hz
+        # absolute schedule keeps the mean rate; after a stall it restarts instead of bursting
+        self.next_due = self.next_due + period if now - self.next_due < period else now + period
+
+    def to_message(self, frame) -> m.StereoFrame:
+        gt = None
+        if self.config.ground_truth and frame.labels is not None and frame.instances is not None:
+            gt = m.GroundTruth(labels=frame.labels, instances=frame.instances, disparity=frame.disparity)
+        header = m.Header(source=str(frame.ref.name), frame_id=self.frame_id, stamp_ns=time.time_ns())
+        return m.StereoFrame(header=header, camera=frame.camera, left=frame.left, right=frame.right, ground_truth=gt)
+
+    def status_extra(self) -> dict:
+        return {"cached_frames": self.source.available() if hasattr(self, "source") else 0,
+                "next_frame_id": getattr(self, "frame_id", 0)}
+
+    def _close_source(self) -> None:
+        close = getattr(getattr(self, "source", None), "close", None)
+        if close:
+            close()
+
+    def teardown(self) -> None:
+        self._close_source()

@@ -1,0 +1,94 @@
+"""Frame sources of the camera service: a Lost and Found folder, or synthetic scenes rendered ahead.
+
+A source yields :class:`LafFrame` objects (see ``services.camera.laf``) in a fixed order. The synthetic
+source renders into a cache folder in the Lost and Found layout with a background ``lostcargo synth``
+process and serves the frames already complete, so the live rate never waits for the renderer once
+the first frame exists, and a restart finds the cache filled.
+"""
+
+from __future__ import annotations
+
+import logging
+import subprocess
+import sys
+from pathlib import Path
+
+from services.camera.config import CameraConfig
+from services.camera.laf import LafDataset, LafFrame
+from services.common.paths import state_dir
+
+log = logging.getLogger(__name__)
+
+SYNTH_SPLIT = "test"
+
+
+class LafSource:
+    """Frames of ``DIR`` (split ``test`` unless ``laf:DIR:split``), in file order."""
+
+    def __init__(self, spec: str):
+        root, _, split = spec.partition(":")
+        self.dataset = LafDataset(root, split or "test")
+        self.refs = self.dataset.frames()
+        if not self.refs:
+            raise FileNotFoundError(f"no stereo frames under {root!r} split {split or 'test'!r}")
+        self.done = True
+
+    def available(self) -> int:
+        return len(self.refs)
+
+    def load(self, index: int) -> LafFrame:
+        return self.dataset.load(self.refs[index])
+
+
+class SynthSource:
+    """Synthetic scenes rendered ahead by a ``lostcargo synth`` child process into a cache."""
+
+    def __init__(self, cfg: CameraConfig):
+        base = Path(cfg.cache_dir) if cfg.cache_dir else state_dir() / "synth-cache"
+        self.root = base / f"{cfg.synth_width}x{cfg.synth_height}-seed{cfg.synth_seed}-n{cfg.synth_frames}"
+        self.expected = cfg.synth_frames
+        self.dataset = LafDataset(self.root, SYNTH_SPLIT)
+        self.refs = self._complete()
+        self.proc: subprocess.Popen | None = None
+        if len(self.refs) < self.expected:
+            self.root.mkdir(parents=True, exist_ok=True)
+            cmd = [sys.executable, "-m", "services.cli", "synth", "--out", str(self.root), "--split", SYNTH_SPLIT,
+                   "--frames", str(cfg.synth_frames), "--seed", str(cfg.synth_seed),
+                   "--width", str(cfg.synth_width), "--height", str(cfg.synth_height),
+                   "--workers", str(cfg.synth_workers), "--skip-existing"]
+            log.info("rendering %d synthetic frames ahead into %s", cfg.synth_frames, self.root)
+            self.proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=open(self.root / "synth.log", "ab"))
+
+    @property
+    def done(self) -> bool:
+        return len(self.refs) >= self.expected or (self.proc is not None and self.proc.poll() is not None)
+
+    def _complete(self) -> list:
+        try:
+            return [r for r in self.dataset.frames() if self.dataset.is_complete(r)]
+        except FileNotFoundError:
+            return []
+
+    def available(self) -> int:
+        if len(self.refs) < self.expected:
+            self.refs = self._complete()
+            if self.proc is not None and self.proc.poll() not in (None, 0):
+                raise RuntimeError(f"synthetic renderer exited with {self.proc.returncode}; see {self.root / 'synth.log'}")
+        return len(self.refs)
+
+    def load(self, index: int) -> LafFrame:
+        return self.dataset.load(self.refs[index])
+
+    def close(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+
+
+def open_source(cfg: CameraConfig):
+    if cfg.source == "synth":
+        return SynthSource(cfg)
+    return LafSource(cfg.source[len("laf:"):])

@@ -1,0 +1,99 @@
+"""`lostcargo eval`: object-level evaluation of every method on a Lost and Found style folder.
+
+Per frame the detectors (SGM, UON, FPHT) run once in-process and every method is formed on top;
+the report folder gets metrics.json, table.md (Table I) and the plots of Figs. 4-6.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import pathlib
+import sys
+
+log = logging.getLogger("lostcargo.eval")
+
+DEFAULT_METHODS = ("fpht", "uon", "fusion-and", "fusion-or", "fusion-prob")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--data", required=True, help="dataset root (leftImg8bit/, rightImg8bit/, gtCoarse/, ...)")
+    parser.add_argument("--split", default="test", help="split folder (default test)")
+    parser.add_argument("--methods", nargs="+", default=None,
+                        help=f"methods to evaluate (default {' '.join(DEFAULT_METHODS)} plus the stixel "
+                             "baselines where built); comma-separated also accepted")
+    parser.add_argument("--limit", type=int, default=None, help="evaluate the first N frames only")
+    parser.add_argument("--out", required=True, help="report folder")
+    parser.add_argument("--model", default=None, help="UON ONNX model (default: the UON config's model_path)")
+    parser.add_argument("--threads", type=int, default=None, help="onnxruntime intra-op threads")
+    parser.add_argument("--width", type=int, default=None,
+                        help="processing width of SGM, UON and FPHT, px (default: the services' configs, 1024)")
+    parser.add_argument("--p-thresh", type=float, default=None, help="Fusion-Prob threshold (default 0.7)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def parse_methods(raw: list[str] | None, available: list[str]) -> list[str]:
+    """Method list from the flag (space or comma separated); unknown names are an error."""
+    if not raw:
+        return list(available)
+    names = [n.strip() for item in raw for n in item.split(",") if n.strip()]
+    unknown = [n for n in names if n not in available]
+    if unknown:
+        raise SystemExit(f"unknown method(s) {', '.join(unknown)}; this build has {', '.join(available)}")
+    return names
+
+
+def make_detector(pipe):
+    """frame → FrameResult in the label image's pixels."""
+    from services.eval.runner import FrameResult, upsample_score
+
+    def detect(frame):
+        r = pipe.run(frame.left, frame.right, frame.camera)
+        score = upsample_score(r.probs[1], frame.labels.shape) if r.probs is not None else None
+        return FrameResult(methods=r.methods, candidates=r.candidates, obstacle_score=score,
+                           timings_ms=r.timings_ms)
+
+    return detect
+
+
+def run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from services.camera.laf import LafDataset
+    from services.eval.runner import Evaluation, run_frames, write_report
+    from services.fusion.config import FusionConfig
+    from services.fusion.pipeline import METHODS, Pipeline
+
+    root = pathlib.Path(args.data)
+    if not root.is_dir():
+        raise SystemExit(f"--data {root} is not a folder")
+    try:
+        dataset = LafDataset(root, args.split)
+    except (FileNotFoundError, ValueError) as exc:
+        raise SystemExit(f"lostcargo eval: {exc}") from None
+    refs = list(dataset.frames())
+    if args.limit is not None:
+        refs = refs[: max(args.limit, 0)]
+    if not refs:
+        raise SystemExit(f"no frames in {root} split {args.split!r}")
+
+    fusion = FusionConfig() if args.p_thresh is None else FusionConfig(p_thresh=args.p_thresh)
+    try:
+        pipe = Pipeline.build(args.model, fusion_cfg=fusion, threads=args.threads, processing_width=args.width)
+    except (ValueError, OSError) as exc:
+        raise SystemExit(f"lostcargo eval: {exc}") from None
+    available = list(METHODS) + list(pipe.extra)
+    methods = parse_methods(args.methods, available)
+
+    evaluation = Evaluation(methods)
+    frames = (dataset.load(ref) for ref in refs)
+    with tqdm(total=len(refs), desc="eval", unit="frame", disable=args.no_progress, file=sys.stderr) as bar:
+        run_frames(frames, make_detector(pipe), evaluation, progress=bar)
+    metrics = evaluation.metrics(dataset=str(root), split=args.split)
+    files = write_report(metrics, pathlib.Path(args.out))
+    for name in methods:
+        s = metrics["methods"][name]
+        print(f"{name:18s} detection {100 * s['detection_rate']:5.1f} %  FP/frame {s['fp_per_frame']:.3f}  "
+              f"frames with FP {100 * s['frames_with_fp']:5.1f} %")
+    print(f"report: {', '.join(str(p) for p in files.values())}")
+    return 0

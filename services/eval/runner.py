@@ -1,0 +1,219 @@
+"""The evaluation loop: per frame, the detectors once and every method on top; the tallies of
+Table I, Figs. 4-6 and the pixel-level figures; the report files.
+
+The loop is independent of where results come from: ``detect(frame) -> FrameResult`` is given
+(the real pipeline in :mod:`services.eval.command`, hand-made results in tests).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Iterable
+
+import cv2
+import numpy as np
+
+from services.eval.metric import FrameTruth, MetricConfig, ignore_band_px
+from services.eval.pixel import PixelTally
+from services.eval.tally import GtObject, MethodTally, ThresholdSweep
+
+SWEEP_THRESHOLDS = tuple(round(t, 2) for t in np.arange(0.0, 1.0001, 0.05))
+
+# name -> (row label of Table I, geometric, semantic); in the paper's row order
+METHOD_INFO = {
+    "stixels": ("Stixels", True, False),
+    "semantic-stixels": ("Sem. Stixels", True, True),
+    "fpht": ("FPHT-Stixels", True, False),
+    "uon": ("UON-Stixels", False, True),
+    "fusion-and": ("Fusion-AND", True, True),
+    "fusion-or": ("Fusion-OR", True, True),
+    "fusion-prob": ("Fusion-Prob", True, True),
+}
+# the paper's Table I: detection rate %, FP per frame, % frames with FP
+PAPER_TABLE = {
+    "stixels": (17.7, 41.621, 60.0),
+    "semantic-stixels": (15.5, 1.558, 8.9),
+    "fpht": (55.4, 0.573, 28.0),
+    "uon": (73.8, 0.103, 5.3),
+    "fusion-and": (42.1, 0.009, 0.3),
+    "fusion-or": (84.1, 0.669, 30.4),
+    "fusion-prob": (82.8, 0.496, 24.4),
+}
+
+
+@dataclass
+class FrameResult:
+    """What the detectors produced for one frame, in the label image's pixels."""
+
+    methods: dict[str, dict]  # method -> stixel columns
+    candidates: dict | None = None  # Fusion-Prob candidates with their confidence (for Fig. 6)
+    obstacle_score: np.ndarray | None = None  # (H, W) p(obstacle) of UON on the label grid
+    timings_ms: dict[str, float] | None = None
+
+
+def gt_objects(frame) -> list[GtObject]:
+    """The frame's ground-truth instances as the metric needs them."""
+    return [GtObject(int(o.instance_id), float(o.distance_m), float(o.height_m), float(o.height_px))
+            for o in frame.instances_gt()]
+
+
+class Evaluation:
+    def __init__(self, methods: Iterable[str], metric: MetricConfig = MetricConfig(),
+                 thresholds=SWEEP_THRESHOLDS) -> None:
+        self.methods = list(methods)
+        self.metric = metric
+        self.thresholds = tuple(thresholds)
+        self.tallies = {m: MethodTally() for m in self.methods}
+        self.sweep = ThresholdSweep()
+        self.pixel = PixelTally()
+        self.frames = 0
+        self.timings: dict[str, list[float]] = {}
+
+    def add(self, labels: np.ndarray, instances: np.ndarray, fx_px: float, objects: list[GtObject],
+            result: FrameResult) -> None:
+        """Judge one frame. ``fx_px``: focal length of the label image (sets the ignore band)."""
+        missing = [name for name in self.methods if name not in result.methods]
+        if missing:
+            raise KeyError(f"method(s) {missing} produced no result (have {sorted(result.methods)})")
+        truth = FrameTruth(labels, instances, ignore_band_px(fx_px, self.metric.ignore_band_deg), self.metric)
+        self.frames += 1
+        for name in self.methods:
+            self.tallies[name].add(truth.match(result.methods[name]), objects)
+        if result.candidates is not None:
+            m = truth.match(result.candidates)
+            self.sweep.add(m, result.candidates["confidence"], objects)
+        if result.obstacle_score is not None:
+            self.pixel.add(result.obstacle_score, labels)
+        for k, v in (result.timings_ms or {}).items():
+            self.timings.setdefault(k, []).append(v)
+
+    def metrics(self, dataset: str, split: str) -> dict:
+        objects = self.tallies[self.methods[0]].objects if self.methods else 0
+        out = {
+            "dataset": dataset, "split": split, "frames": self.frames, "objects": objects,
+            "methods": {m: t.summary() for m, t in self.tallies.items()},
+            "metric": {"fp_overlap": self.metric.fp_overlap, "tp_overlap": self.metric.tp_overlap,
+                       "ignore_band_deg": self.metric.ignore_band_deg},
+        }
+        if self.sweep.frames:
+            out["threshold_sweep"] = {"method": "fusion-prob", "curve": self.sweep.curve(self.thresholds)}
+        if self.pixel.pos.sum() or self.pixel.neg.sum():
+            out["pixel"] = {"score": "uon p(obstacle)", "pixels": "free space ∪ obstacle", **self.pixel.summary()}
+        if self.timings:
+            out["timings_ms_median"] = {k: float(np.median(v)) for k, v in self.timings.items()}
+        return out
+
+
+def table_markdown(metrics: dict) -> str:
+    """Table I in the paper's layout, measured, and the paper's values beside it."""
+    tick = {True: "✓", False: "✗"}
+    head = ("|  | geom. | sem. | Detection Rate [%] | FP per frame | % frames with FP | "
+            "paper: Detection Rate [%] | paper: FP per frame | paper: % frames with FP |\n"
+            "|---|---|---|---|---|---|---|---|---|\n")
+    rows = []
+    for name, (label, geom, sem) in METHOD_INFO.items():
+        if name not in metrics["methods"]:
+            continue
+        s = metrics["methods"][name]
+        p = PAPER_TABLE[name]
+        rows.append(f"| {label} | {tick[geom]} | {tick[sem]} | {100 * s['detection_rate']:.1f} | "
+                    f"{s['fp_per_frame']:.3f} | {100 * s['frames_with_fp']:.1f} | {p[0]:.1f} | {p[1]:.3f} | {p[2]:.1f} |")
+    for name, s in metrics["methods"].items():  # any method the paper does not have
+        if name not in METHOD_INFO:
+            rows.append(f"| {name} | | | {100 * s['detection_rate']:.1f} | {s['fp_per_frame']:.3f} | "
+                        f"{100 * s['frames_with_fp']:.1f} | | | |")
+    caption = (f"Measured on {metrics['dataset']} ({metrics['split']}): {metrics['frames']} frames, "
+               f"{metrics['objects']} obstacle instances. Paper: Lost and Found test set (Ramos et al., Table I).\n\n")
+    px = metrics.get("pixel")
+    pixel = ""
+    if px and px.get("ap") is not None:
+        pixel = (f"\nPixel level (UON p(obstacle), free space ∪ obstacle pixels): AP {100 * px['ap']:.1f} %, "
+                 f"FPR at 95 % TPR {100 * px['fpr_at_95_tpr']:.1f} %.\n")
+    return caption + head + "\n".join(rows) + "\n" + pixel
+
+
+def _rate_or_none(v):
+    return None if v is None else float(v)
+
+
+def write_plots(metrics: dict, out: Path) -> list[Path]:
+    """Fig. 4 (distance, integrated solid / per bin dashed), Fig. 5 (height in px), Fig. 6 (sweep)."""
+    from services.eval.plots import Series, line_chart, save
+
+    paths = []
+    methods = [m for m in METHOD_INFO if m in metrics["methods"]] + \
+              [m for m in metrics["methods"] if m not in METHOD_INFO]
+    series = []
+    for name in methods:
+        bins = metrics["methods"][name]["by_distance"]
+        x = [b["max_m"] if b["max_m"] is not None else b["min_m"] + 10 for b in bins]
+        mid = [(b["min_m"] + (b["max_m"] if b["max_m"] is not None else b["min_m"] + 10)) / 2 for b in bins]
+        series.append(Series(name, x, [_rate_or_none(b["detection_rate_cumulative"]) for b in bins]))
+        series.append(Series(name + " (bin)", mid, [_rate_or_none(b["detection_rate"]) for b in bins], dashed=True))
+    img = line_chart(series, "distance [m]", "detection rate", title="Fig. 4: detection rate over distance",
+                     x_range=(0, 110), y_range=(0, 1), size=(860, 520))
+    paths.append(out / "fig4_detection_rate_over_distance.png")
+    save(img, paths[-1])
+
+    series = []
+    for name in methods:
+        bins = metrics["methods"][name]["by_height_px"]
+        x = [b["max_px"] if b["max_px"] is not None else b["min_px"] * 1.5 for b in bins]
+        series.append(Series(name, x, [_rate_or_none(b["detection_rate_cumulative"]) for b in bins], markers=True))
+    img = line_chart(series, "object height in the image [px] (integrated up to)", "detection rate",
+                     title="Fig. 5: integrated detection rate over height/distance", x_range=(0, 100),
+                     y_range=(0, 1), size=(860, 520))
+    paths.append(out / "fig5_detection_rate_over_height.png")
+    save(img, paths[-1])
+
+    sweep = metrics.get("threshold_sweep")
+    if sweep:
+        curve = sweep["curve"]
+        fp = [c["fp_per_frame"] for c in curve]
+        dr = [c["detection_rate"] for c in curve]
+        img = line_chart([Series("fusion-prob", fp, dr, markers=True)], "false positives per frame",
+                         "detection rate", title="Fig. 6: Fusion-Prob over p_thresh (0 ... 1)",
+                         x_range=(0, max(max(fp) * 1.05, 0.1)), y_range=(0, 1), size=(860, 520))
+        paths.append(out / "fig6_detection_rate_vs_fp.png")
+        save(img, paths[-1])
+    return paths
+
+
+def write_report(metrics: dict, out: Path) -> dict[str, Path]:
+    out.mkdir(parents=True, exist_ok=True)
+    files = {"metrics": out / "metrics.json", "table": out / "table.md"}
+    files["metrics"].write_text(json.dumps(metrics, indent=2, allow_nan=False, default=_json_default) + "\n")
+    files["table"].write_text(table_markdown(metrics))
+    for p in write_plots(metrics, out):
+        files[p.stem] = p
+    return files
+
+
+def _json_default(o):
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    raise TypeError(f"{type(o).__name__} is not JSON serialisable")
+
+
+def upsample_score(score: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """(h, w) score on the processing grid → (H, W) label grid, bilinear."""
+    if score.shape == tuple(shape):
+        return score
+    return cv2.resize(np.asarray(score, np.float32), (shape[1], shape[0]), interpolation=cv2.INTER_LINEAR)
+
+
+def run_frames(frames: Iterable, detect: Callable, evaluation: Evaluation, progress=None) -> Evaluation:
+    """Feed frames (objects with ``labels``, ``instances``, ``camera``, ``instances_gt()``)."""
+    for frame in frames:
+        result = detect(frame)
+        evaluation.add(np.asarray(frame.labels), np.asarray(frame.instances), float(frame.camera.fx),
+                       gt_objects(frame), result)
+        if progress is not None:
+            progress.update(1)
+    return evaluation
+
+
+__all__ = ["Evaluation", "FrameResult", "METHOD_INFO", "PAPER_TABLE", "SWEEP_THRESHOLDS", "gt_objects",
+           "run_frames", "table_markdown", "upsample_score", "write_plots", "write_report"]

@@ -1,0 +1,63 @@
+"""Configuration of the FPHT service (planar hypothesis tests and FPHT stixels).
+
+Pixel quantities are at the disparity's (processing) resolution; the processing width itself is
+inherited from the disparity frame the stereo service publishes.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+
+class FphtConfig(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    # --- patches and the hypothesis tests -------------------------------------------------------
+    patch_size_px: int = Field(8, ge=4, le=32, description="side of a square test patch, px")
+    stride_v_px: int = Field(4, ge=1, le=32, description="vertical spacing of the patch grid, px")
+    stride_u_px: int = Field(4, ge=1, le=32, description="horizontal spacing of the patch grid, px")
+    horizon_margin_px: int = Field(2, ge=-64, le=256,
+                                   description="patch tops start this far below the flat-road horizon, px")
+    sweep_radius_px: int = Field(2, ge=1, le=8,
+                                 description="the obstacle offset α_o is searched over init ± this, 1 px "
+                                             "steps, then refined by a parabola")
+    sweep_radius_free_px: int = Field(2, ge=1, le=8, description="the same for the free-space hypothesis")
+    interpolation: Literal["linear", "cubic"] = Field("cubic", description="sub-pixel resampling of the right image")
+    subpixel_phases: int = Field(8, ge=1, le=64,
+                                 description="right image pre-shifted by 1/phases px steps (resampling precision)")
+    slant_scale: float = Field(1.0, ge=0.0, le=3.0,
+                               description="free-space slant = slant_scale · B/H (1 = the flat road's)")
+    refine_margin: float | None = Field(
+        20.0, ge=0, le=1e6,
+        description="patches whose first (1 px) stage gives T > gamma - refine_margin get the 1/4 px second "
+                    "stage; None = every tested patch")
+    fine_step_px: float = Field(0.25, gt=0, le=1, description="sample spacing of the second stage, px")
+    gamma: float = Field(8.0, ge=-1000.0, le=10000.0,
+                         description="decision threshold on T = (SSD_f - SSD_o)/σ_r²; obstacle where T > gamma")
+    noise_sigma: float | None = Field(None, gt=0, le=64,
+                                      description="grey-level noise σ of one image; None = estimated per frame")
+    noise_sigma_min: float = Field(1.0, gt=0, le=64, description="floor of the estimated σ, grey levels")
+    model_sigma_px: float = Field(0.2, ge=0, le=5,
+                                  description="disparity error a planar model leaves (resampling, surface "
+                                              "relief), px; adds (model_sigma_px·∂L/∂u)² to the residual variance")
+    min_texture_snr: float = Field(1.0, ge=0, le=1e6,
+                                   description="patches whose left variance / σ² is below this are not tested")
+    init_valid_fraction: float = Field(0.3, ge=0, le=1,
+                                       description="SGM initialises a patch when this share of it is valid; "
+                                                   "else the flat-road disparity does")
+    # --- clustering into stixels ----------------------------------------------------------------
+    cluster_disparity_tol_px: float = Field(1.5, ge=0, le=64,
+                                            description="neighbouring obstacle points join when their "
+                                                        "disparities differ by at most this + rel · d")
+    cluster_disparity_tol_rel: float = Field(0.1, ge=0, le=1)
+    min_cluster_points: int = Field(2, ge=1, le=1000, description="smaller clusters are discarded")
+    stixel_width_px: int = Field(8, ge=1, le=128, description="column band of one stixel, px")
+    min_disparity_px: float = Field(1.0, ge=0, le=512, description="obstacle points nearer the horizon are ignored")
+
+    @model_validator(mode="after")
+    def _check(self) -> "FphtConfig":
+        if self.stride_v_px > self.patch_size_px or self.stride_u_px > self.patch_size_px:
+            raise ValueError("grid strides must not exceed patch_size_px (patches would leave gaps)")
+        return self

@@ -1,0 +1,146 @@
+"""FPHT obstacle detection as a pure function: stereo pair + SGM disparity → FPHT stixel columns.
+
+Pipeline (services/fpht/MODEL.md): grey + resize to the disparity's size → patch grid below the
+horizon → per-patch initial disparity (SGM mean, else the flat road) → both planar hypotheses
+optimised on the intensities (:mod:`services.fpht.hypotheses`) → points with T > γ → clusters →
+stixels. SGM only initialises the search; the decision is a test on image intensities.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from proto.messages import CHANNEL_FPHT, CameraModel
+from services.common.geometry import depth_m, horizon_row, metric_height_m, road_disparity, road_slant
+from services.common.stixels import make_columns
+from services.fpht.clusters import label_clusters
+from services.fpht.config import FphtConfig
+from services.fpht.hypotheses import Grid, PatchStats, make_grid, patch_statistics
+from services.stereo.sgm import pair_to_grey, resize_to
+
+
+def initial_disparity(disparity: np.ndarray, grid: Grid, camera: CameraModel, min_valid: float) -> np.ndarray:
+    """(Gi, Gj) px: mean valid SGM disparity inside each patch, the flat road's where too few are valid."""
+    P = grid.size
+    top = int(grid.v_s.min(initial=0))
+    d = disparity[top:]
+    valid = d > 0
+    # integral images of the rows the grid covers; patch sums from four corners each
+    ii_d = cv2.integral(np.where(valid, d, 0.0).astype(np.float32), sdepth=cv2.CV_64F)
+    ii_n = cv2.integral(valid.astype(np.uint8))
+    v0, u0 = (grid.v_s - top)[:, None], grid.u_s[None, :]
+    dsum = ii_d[v0 + P, u0 + P] - ii_d[v0, u0 + P] - ii_d[v0 + P, u0] + ii_d[v0, u0]
+    n = ii_n[v0 + P, u0 + P] - ii_n[v0, u0 + P] - ii_n[v0 + P, u0] + ii_n[v0, u0]
+    road = np.maximum(road_disparity(grid.v_c, camera), 0.0).astype(np.float32)[:, None]
+    ok = n >= max(min_valid * P * P, 1.0)
+    return np.where(ok, dsum / np.maximum(n, 1), road).astype(np.float32)
+
+
+def prepare_images(left: np.ndarray, right: np.ndarray, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """Input pair (any size, RGB or grey, 8/16 bit) → float32 grey pair of ``shape`` (h, w)."""
+    gl, gr = pair_to_grey(left, right)
+    h, w = shape
+    return (resize_to(gl, w, h).astype(np.float32), resize_to(gr, w, h).astype(np.float32))
+
+
+def test_patches(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, camera: CameraModel,
+                 cfg: FphtConfig) -> tuple[Grid, PatchStats]:
+    """Grid and per-patch statistics for grey float32 images already at the disparity's size."""
+    h, w = disparity.shape
+    grid = make_grid(h, w, horizon_row(camera) + cfg.horizon_margin_px, cfg.patch_size_px,
+                     cfg.stride_v_px, cfg.stride_u_px)
+    alpha0 = initial_disparity(disparity, grid, camera, cfg.init_valid_fraction)
+    stats = patch_statistics(left, right, grid, alpha0, cfg.slant_scale * road_slant(camera),
+                             radius=cfg.sweep_radius_px, radius_free=cfg.sweep_radius_free_px, sigma=cfg.noise_sigma, sigma_min=cfg.noise_sigma_min,
+                             min_texture_snr=cfg.min_texture_snr, interpolation=cfg.interpolation, phases=cfg.subpixel_phases,
+                             model_sigma_px=cfg.model_sigma_px, fine_step=cfg.fine_step_px,
+                             refine_above=None if cfg.refine_margin is None else cfg.gamma - cfg.refine_margin)
+    return grid, stats
+
+
+def obstacle_points(stats: PatchStats, cfg: FphtConfig) -> np.ndarray:
+    """(Gi, Gj) bool: tested patches whose statistic exceeds γ with a plausible disparity."""
+    return stats.valid & (stats.t > cfg.gamma) & (stats.alpha_o >= cfg.min_disparity_px)
+
+
+def stixels_from_points(points: np.ndarray, stats: PatchStats, grid: Grid, camera: CameraModel,
+                        cfg: FphtConfig, shape: tuple[int, int]) -> dict[str, np.ndarray]:
+    """Cluster obstacle points and cut the clusters into stixel columns (processing resolution).
+
+    A point stands for the stride-sized cell around its patch centre, so a stixel spans from
+    its highest to its lowest point's cell; its disparity is the median obstacle disparity α_o
+    of its points, its llr the mean of theirs.
+    """
+    h, w = shape
+    labels = label_clusters(points, stats.alpha_o, cfg.cluster_disparity_tol_px, cfg.cluster_disparity_tol_rel)
+    if labels.max(initial=-1) < 0:
+        return make_columns(0)
+    ii, jj = np.nonzero(labels >= 0)
+    lab = labels[ii, jj]
+    sizes = np.bincount(lab)
+    keep = sizes[lab] >= cfg.min_cluster_points
+    ii, jj, lab = ii[keep], jj[keep], lab[keep]
+    if len(lab) == 0:
+        return make_columns(0)
+    vc = grid.v_c[ii]
+    uc = grid.u_c[jj]
+    band = np.floor(uc / cfg.stixel_width_px).astype(np.int64)
+    key = lab.astype(np.int64) * (w // cfg.stixel_width_px + 2) + band
+    groups, inv = np.unique(key, return_inverse=True)
+    n = len(groups)
+    half_v = cfg.stride_v_px / 2.0
+    v_top = np.full(n, np.inf)
+    v_bot = np.full(n, -np.inf)
+    np.minimum.at(v_top, inv, vc - half_v)
+    np.maximum.at(v_bot, inv, vc + half_v)
+    counts = np.bincount(inv, minlength=n)
+    llr = np.bincount(inv, weights=stats.llr[ii, jj], minlength=n) / counts
+    alpha = stats.alpha_o[ii, jj]
+    order = np.lexsort((alpha, inv))
+    starts = np.searchsorted(inv[order], np.arange(n))
+    disp = alpha[order][starts + (counts - 1) // 2]  # per-group median (lower middle)
+    u = (groups % (w // cfg.stixel_width_px + 2)) * cfg.stixel_width_px
+    v_top_i = np.clip(np.floor(v_top), 0, h - 1).astype(np.int32)
+    v_bot_i = np.clip(np.ceil(v_bot) - 1, 0, h - 1).astype(np.int32)
+    v_bot_i = np.maximum(v_bot_i, v_top_i)
+    width = np.minimum(cfg.stixel_width_px, w - u)
+    rows = v_bot_i - v_top_i + 1
+    with np.errstate(over="ignore"):
+        confidence = 1.0 / (1.0 + np.exp(np.clip(llr, -50, 50)))  # paper eq. 4
+    return make_columns(
+        n, u=u, width=width, v_top=v_top_i, v_bottom=v_bot_i, disparity=disp,
+        distance_m=depth_m(disp, camera), height_m=metric_height_m(rows, disp, camera),
+        n_points=counts, llr=llr, confidence=confidence, p_fpht=confidence,
+        channels=np.full(n, CHANNEL_FPHT),
+    )
+
+
+def detect(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, camera: CameraModel,
+           cfg: FphtConfig | None = None) -> dict[str, np.ndarray]:
+    """FPHT stixels of one stereo pair.
+
+    Args:
+        left, right: input images, (H, W, 3) RGB or (H, W) grey, uint8/uint16, any size (resized
+            here to the disparity's size).
+        disparity: (h, w) float px at processing resolution, 0 = invalid (SGM; initialisation only).
+        camera: the rig at the disparity's resolution.
+    Returns:
+        stixel columns (services.common.stixels) at processing resolution: u, width, v_top,
+        v_bottom (inclusive), disparity (px), distance_m, height_m, n_points, llr (mean
+        log L_free − log L_obst, negative for obstacles), confidence = p_fpht = 1/(1 + exp(llr)),
+        channels = CHANNEL_FPHT.
+    """
+    cfg = cfg or FphtConfig()
+    disparity = np.asarray(disparity, dtype=np.float32)
+    if disparity.ndim != 2:
+        raise ValueError(f"disparity must be (h, w), got shape {disparity.shape}")
+    if disparity.shape != (camera.height, camera.width):
+        raise ValueError(f"disparity {disparity.shape} does not match the camera "
+                         f"{(camera.height, camera.width)}; pass the camera at processing resolution")
+    gl, gr = prepare_images(left, right, disparity.shape)
+    grid, stats = test_patches(gl, gr, disparity, camera, cfg)
+    if len(grid.v_s) == 0 or len(grid.u_s) == 0:
+        return make_columns(0)
+    points = obstacle_points(stats, cfg)
+    return stixels_from_points(points, stats, grid, camera, cfg, disparity.shape)

@@ -1,0 +1,102 @@
+"""Fusion of one joined frame of bus messages (no bus here: the node calls this).
+
+Stixel frames on the bus are in input-image pixels; the disparity and the heat map are at
+processing resolution and name the input width. The heat map stays quantised (uint8 p · 255):
+the fusion reads it as such, which saves converting the whole map per frame. Candidates are formed (OR) in input pixels and
+their cues computed on the grid of the disparity (or, without it, of the heat map), so what is
+published keeps the detectors' geometry exactly.
+
+A frame is fused from whatever arrived; each missing part makes its cue neutral and is named in
+``missing``. Without any detector output (no heat map and no stixels at all) there is nothing to
+fuse and :class:`NothingToFuse` says why.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from proto import messages as m
+from services.common.stixels import FIELDS, make_columns, scale_columns
+from services.fusion import core
+from services.fusion.config import FusionConfig
+from services.uon.inference import probs_at
+
+# join part name -> the stream it comes from (the names used in ``missing``)
+PARTS = {"disparity": "stereo.disparity", "heatmap": "uon.heatmap", "uon": "uon.stixels", "fpht": "fpht.stixels"}
+STREAM_TO_PART = {v: k for k, v in PARTS.items()}
+CAMERA_PART = "camera"
+
+
+class NothingToFuse(Exception):
+    """No detector output arrived for a frame; the message is the drop reason."""
+
+
+def rescale(cols: dict[str, np.ndarray], sx: float) -> dict[str, np.ndarray]:
+    """:func:`scale_columns` with ``v_bottom`` treated as inclusive: the scaled stixel covers exactly
+    the rows its source rows map to (``ceil((v_bottom + 1)·sx) - 1``), in both directions."""
+    out = scale_columns(cols, sx)
+    if sx != 1.0:
+        out["v_bottom"] = np.maximum(np.ceil((cols["v_bottom"].astype(np.float64) + 1) * sx) - 1,
+                                     out["v_top"]).astype(np.int32)
+    return out
+
+
+def columns_of(frame: m.StixelFrame) -> dict[str, np.ndarray]:
+    return make_columns(len(frame), **{k: getattr(frame, k) for k in FIELDS})
+
+
+def _input_width(parts: dict) -> int | None:
+    for name in ("disparity", "heatmap"):
+        msg = parts.get(name)
+        if msg is not None and msg.input_width > 0:
+            return int(msg.input_width)
+    cam = parts.get(CAMERA_PART)
+    return int(cam.camera.width) if cam is not None else None
+
+
+def header_of(parts: dict) -> m.Header:
+    for name in (CAMERA_PART, *PARTS):
+        if name in parts:
+            return parts[name].header
+    raise ValueError("a joined frame without any message")
+
+
+def fuse_parts(parts: dict, missing: list[str], cfg: FusionConfig) -> m.StixelFrame:
+    """One fused :class:`StixelFrame` (producer "fusion", method "prob") from a joined frame.
+
+    Args:
+        parts: join part name (``PARTS`` keys, plus ``"camera"``) → decoded message.
+        missing: part names that did not arrive; named by stream in the output's ``missing``.
+    """
+    if not any(k in parts for k in ("heatmap", "uon", "fpht")):
+        raise NothingToFuse("no detector output (uon.heatmap, uon.stixels, fpht.stixels) before the deadline")
+    header = header_of(parts)
+    empty = make_columns(0)
+    uon = columns_of(parts["uon"]) if "uon" in parts else empty
+    fpht = columns_of(parts["fpht"]) if "fpht" in parts else empty
+    cands = core.fuse_or(uon, fpht, cfg)
+
+    disp_msg, hm_msg = parts.get("disparity"), parts.get("heatmap")
+    disparity = probs = camera = None
+    in_w = _input_width(parts)
+    if disp_msg is not None:
+        disparity = np.asarray(disp_msg.disparity, np.float32)
+        camera = disp_msg.camera
+        grid_w = disparity.shape[1]
+        probs = probs_at(hm_msg.probs, disparity.shape) if hm_msg is not None else None
+    elif hm_msg is not None:
+        probs = hm_msg.probs
+        grid_w = probs.shape[2]
+    else:
+        grid_w = in_w
+    scale = (in_w / grid_w) if (in_w and grid_w) else 1.0
+    grid = rescale(cands, 1.0 / scale) if scale != 1.0 else cands
+    scored = core.score_candidates(cands, probs, disparity, camera, cfg, grid_cols=grid)
+    kept = core.above_threshold(scored, cfg.p_thresh)
+    sw = max((parts[k].stixel_width for k in ("fpht", "uon") if k in parts), default=0)
+    valid = header.valid and all(p.header.valid for p in parts.values())
+    out_header = m.Header(source=header.source, frame_id=header.frame_id, stamp_ns=header.stamp_ns, valid=valid)
+    return m.StixelFrame.from_columns(
+        out_header, "fusion", sw, kept, method="prob", degraded=bool(missing),
+        missing=[PARTS[p] for p in missing],
+    )

@@ -1,0 +1,72 @@
+"""The fusion process: joins disparity, heat map, UON and FPHT stixels by frame and publishes the
+probabilistic fusion (``fusion.stixels``, method "prob", stixels above ``p_thresh``).
+
+Camera headers open a frame too, so every camera frame ends as one fused frame (degraded, with the
+missing inputs named, when some did not arrive before the deadline) or one drop record.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+from services.common.runtime import Input, Service
+from services.fusion.config import FusionConfig
+from services.fusion.frame import CAMERA_PART, PARTS, STREAM_TO_PART, NothingToFuse, fuse_parts, header_of
+from services.fusion.join import ClosedFrame, FrameJoin
+
+# queues deep enough that a short stall does not lose a frame's part (a loss is counted as skipped)
+_DEPTH = 8
+
+
+class FusionNode(Service):
+    name = "fusion"
+    config_model = FusionConfig
+    inputs = [Input("camera.stereo", depth=_DEPTH)] + [Input(s, depth=_DEPTH) for s in PARTS.values()]
+
+    def setup(self) -> None:
+        self.join = self._make_join(self.config)
+        self.outcomes = {"complete": 0, "degraded": 0, "dropped": 0}
+
+    @staticmethod
+    def _make_join(cfg: FusionConfig) -> FrameJoin:
+        return FrameJoin(tuple(PARTS), cfg.deadline_ms / 1e3, cfg.max_pending_frames, optional=(CAMERA_PART,))
+
+    def on_config(self, new: FusionConfig) -> None:
+        # the join's timing changes take effect for frames opened from now on
+        self.join.deadline_s = new.deadline_ms / 1e3
+        self.join.max_pending = new.max_pending_frames
+
+    def handle(self, stream: str, msg: Any) -> None:
+        part = CAMERA_PART if stream == "camera.stereo" else STREAM_TO_PART[stream]
+        frame_key = (msg.header.source, msg.header.frame_id)
+        for closed in self.join.add(part, frame_key, msg, time.monotonic()):
+            self._emit(closed)
+
+    def tick(self) -> None:
+        for closed in self.join.expire(time.monotonic()):
+            self._emit(closed)
+
+    def teardown(self) -> None:
+        if hasattr(self, "join"):
+            for closed in self.join.flush():
+                try:
+                    self._emit(closed)
+                except Exception:  # noqa: BLE001 - the session may be closing
+                    pass
+
+    def _emit(self, closed: ClosedFrame) -> None:
+        t0 = time.perf_counter()
+        try:
+            out = fuse_parts(closed.parts, closed.missing, self.config)
+        except NothingToFuse as exc:
+            self.outcomes["dropped"] += 1
+            self.drop(header_of(closed.parts), str(exc))
+            return
+        out.compute_ms = (time.perf_counter() - t0) * 1e3
+        self.outcomes["degraded" if out.degraded else "complete"] += 1
+        self.publish("fusion.stixels", out)
+
+    def status_extra(self) -> dict[str, Any]:
+        return {"frames": dict(getattr(self, "outcomes", {})), "pending": len(getattr(self, "join", ())),
+                "late_parts": getattr(getattr(self, "join", None), "late", 0)}

@@ -1,0 +1,79 @@
+"""Gateway settings: environment (``LOSTCARGO_`` prefix) over defaults; the CLI overrides both.
+
+The zenoh side (``LOSTCARGO_CONNECT``, ``LOSTCARGO_VEHICLE``, ...) is read by ``services.common.bus``
+like in every other process, not here.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import os
+from functools import lru_cache
+from pathlib import Path
+
+from pydantic import Field, SecretStr, field_validator, model_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+
+def default_state_dir() -> Path:
+    """``$LOSTCARGO_STATE_DIR``, else ``$XDG_STATE_HOME/lostcargo``, else ``~/.local/state/lostcargo``."""
+    explicit = os.environ.get("LOSTCARGO_STATE_DIR")
+    if explicit:
+        return Path(explicit)
+    base = os.environ.get("XDG_STATE_HOME") or str(Path.home() / ".local" / "state")
+    return Path(base) / "lostcargo"
+
+
+class GatewaySettings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="LOSTCARGO_", extra="ignore")
+
+    http_host: str = Field("127.0.0.1", description="address the HTTP server binds to")
+    http_port: int = Field(8080, ge=0, le=65535, description="HTTP port (0 = any free one)")
+    allow_remote: bool = Field(False, description="permit binding to a non-loopback address")
+    api_token: SecretStr | None = Field(None, description="bearer token for writes; generated into the state dir if unset")
+    state_dir: Path = Field(default_factory=default_state_dir, description="SQLite config store and token file live here")
+    ack_timeout_s: float = Field(3.0, gt=0.0, le=60.0, description="how long a PATCH waits for acknowledgements")
+    required_services: list[str] | None = Field(
+        None, description="services /readyz waits for (default: every required process of this build)")
+    extra_services: dict[str, str] = Field(
+        default_factory=dict, description="more configurable services, name -> 'module:Class' of a Service")
+    status_stale_s: float = Field(3.0, gt=0.0, description="a status older than this marks its instance down")
+    forget_down_s: float = Field(60.0, gt=0.0, description="instances down this long leave /status")
+    frame_buffer: int = Field(8, ge=1, le=64, description="camera frames kept for the live view")
+
+    @field_validator("api_token")
+    @classmethod
+    def _token_strength(cls, v: SecretStr | None) -> SecretStr | None:
+        if v is not None and len(v.get_secret_value()) < 16:
+            raise ValueError("LOSTCARGO_API_TOKEN must hold at least 16 characters")
+        return v
+
+    @model_validator(mode="after")
+    def _loopback_unless_allowed(self) -> "GatewaySettings":
+        if not self.allow_remote and not _is_loopback(self.http_host):
+            raise ValueError(f"http_host {self.http_host!r} is not a loopback address; "
+                             "set LOSTCARGO_ALLOW_REMOTE=1 to expose the gateway")
+        return self
+
+    @property
+    def db_path(self) -> Path:
+        return self.state_dir / "gateway.sqlite"
+
+    @property
+    def token_path(self) -> Path:
+        return self.state_dir / "api_token"
+
+
+def _is_loopback(host: str) -> bool:
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+@lru_cache
+def get_settings() -> GatewaySettings:
+    return GatewaySettings()

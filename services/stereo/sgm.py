@@ -1,0 +1,151 @@
+"""SGM disparity with OpenCV's StereoSGBM, as a pure function.
+
+OpenCV returns int16 disparities scaled by 16 with ``(min_disparity - 1) * 16`` for invalid pixels;
+this module is the one place that convention is handled: everything downstream sees float32
+pixels with 0 = invalid.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from proto.messages import CameraModel
+from services.common.geometry import horizon_row
+from services.stereo.config import StereoConfig
+
+_MODES = {
+    "sgbm_3way": cv2.STEREO_SGBM_MODE_SGBM_3WAY,
+    "sgbm": cv2.STEREO_SGBM_MODE_SGBM,
+    "hh": cv2.STEREO_SGBM_MODE_HH,
+    "hh4": cv2.STEREO_SGBM_MODE_HH4,
+}
+
+
+def to_grey(image: np.ndarray, name: str = "image", scale: float | None = None) -> np.ndarray:
+    """(H, W) or (H, W, 3) RGB, uint8 or uint16 → (H, W) uint8 grey.
+
+    uint16 images are brought to 8 bits with ``scale`` (grey value × scale); pass the same scale
+    for both images of a pair so they stay comparable (see :func:`pair_to_grey`).
+    """
+    if image.ndim == 3:
+        if image.shape[2] != 3:
+            raise ValueError(f"{name} must be (H, W) or (H, W, 3), got shape {image.shape}")
+        grey = cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2GRAY)
+    elif image.ndim == 2:
+        grey = image
+    else:
+        raise ValueError(f"{name} must be (H, W) or (H, W, 3), got shape {image.shape}")
+    if grey.dtype == np.uint8:
+        return np.ascontiguousarray(grey)
+    if grey.dtype == np.uint16:
+        s = scale if scale is not None else 255.0 / max(float(np.percentile(grey, 99.9)), 1.0)
+        return np.clip(grey.astype(np.float32) * s, 0, 255).astype(np.uint8)
+    raise ValueError(f"{name} must be uint8 or uint16, got {grey.dtype}")
+
+
+def pair_to_grey(left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Both images of a pair to uint8 grey with one common scale (16-bit inputs)."""
+    if left.shape != right.shape:
+        raise ValueError(f"left {left.shape} and right {right.shape} differ in shape")
+    if left.dtype != right.dtype:
+        raise ValueError(f"left {left.dtype} and right {right.dtype} differ in dtype")
+    scale = None
+    if left.dtype == np.uint16:
+        top = max(float(np.percentile(left, 99.9)), float(np.percentile(right, 99.9)), 1.0)
+        scale = 255.0 / top
+    return to_grey(left, "left", scale), to_grey(right, "right", scale)
+
+
+def resize_to(image: np.ndarray, width: int, height: int) -> np.ndarray:
+    """Resize to (height, width): area averaging when shrinking, bilinear when growing."""
+    if image.shape[1] == width and image.shape[0] == height:
+        return image
+    shrink = width < image.shape[1]
+    return cv2.resize(image, (width, height), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
+
+
+def prepare_pair(left: np.ndarray, right: np.ndarray, camera: CameraModel,
+                 width: int) -> tuple[np.ndarray, np.ndarray, CameraModel]:
+    """Grey, resized pair and the camera scaled to it. ``camera`` describes the input images."""
+    if left.ndim < 2 or left.shape[:2] != (camera.height, camera.width):
+        raise ValueError(f"image size {left.shape[:2]} does not match the camera's "
+                         f"{(camera.height, camera.width)} (height, width)")
+    gl, gr = pair_to_grey(left, right)
+    cam = camera.scaled(width) if width != camera.width else camera
+    return resize_to(gl, cam.width, cam.height), resize_to(gr, cam.width, cam.height), cam
+
+
+def make_matcher(cfg: StereoConfig) -> cv2.StereoSGBM:
+    return cv2.StereoSGBM_create(
+        minDisparity=cfg.min_disparity, numDisparities=cfg.num_disparities, blockSize=cfg.block_size,
+        P1=cfg.p1, P2=cfg.p2, disp12MaxDiff=cfg.disp12_max_diff, preFilterCap=cfg.pre_filter_cap,
+        uniquenessRatio=cfg.uniqueness_ratio, speckleWindowSize=cfg.speckle_window_size,
+        speckleRange=cfg.speckle_range, mode=_MODES[cfg.mode],
+    )
+
+
+def _raw_to_px(raw: np.ndarray) -> np.ndarray:
+    # OpenCV: int16, 4 fractional bits, invalid = (min_disparity - 1) * 16 < min_disparity * 16
+    d = raw.astype(np.float32) * (1.0 / 16.0)
+    d[d <= 0] = 0.0
+    return d
+
+
+def left_right_check(disp_left: np.ndarray, disp_right: np.ndarray, max_diff_px: float) -> np.ndarray:
+    """Invalidate (set 0) left disparities whose right-image match disagrees by more than max_diff_px.
+
+    ``disp_right`` is the disparity of the right image (its match lies at u + d in the left image).
+    """
+    h, w = disp_left.shape
+    u = np.arange(w, dtype=np.float32)[None, :]
+    ur = np.rint(u - disp_left).astype(np.int32)
+    inside = (ur >= 0) & (disp_left > 0)
+    back = np.take_along_axis(disp_right, np.clip(ur, 0, w - 1), axis=1)
+    ok = inside & (back > 0) & (np.abs(back - disp_left) <= max_diff_px)
+    return np.where(ok, disp_left, 0.0).astype(np.float32)
+
+
+def first_row(camera: CameraModel, cfg: StereoConfig) -> int:
+    """First image row that is matched (0 when the whole image is)."""
+    if cfg.rows_from_horizon_margin_px is None:
+        return 0
+    top = int(np.floor(horizon_row(camera))) - cfg.rows_from_horizon_margin_px
+    return int(np.clip(top, 0, max(camera.height - 2 * cfg.block_size, 0)))
+
+
+def disparity_grey(left: np.ndarray, right: np.ndarray, camera: CameraModel, cfg: StereoConfig,
+                   matcher: cv2.StereoSGBM | None = None) -> np.ndarray:
+    """SGM on an already grey, resized pair: (h, w) uint8 each → (h, w) float32 px, 0 = invalid."""
+    matcher = matcher or make_matcher(cfg)
+    v0 = first_row(camera, cfg)
+    gl, gr = left[v0:], right[v0:]
+    disp = _raw_to_px(matcher.compute(gl, gr))
+    if cfg.lr_check:
+        # the right image's disparity: match the mirrored pair, then mirror back
+        raw_r = matcher.compute(np.ascontiguousarray(gr[:, ::-1]), np.ascontiguousarray(gl[:, ::-1]))
+        disp = left_right_check(disp, _raw_to_px(raw_r)[:, ::-1], cfg.lr_max_diff_px)
+    if v0 == 0:
+        return disp
+    out = np.zeros(left.shape, np.float32)
+    out[v0:] = disp
+    return out
+
+
+def compute_disparity(left: np.ndarray, right: np.ndarray, camera: CameraModel,
+                      cfg: StereoConfig | None = None,
+                      matcher: cv2.StereoSGBM | None = None) -> tuple[np.ndarray, CameraModel]:
+    """Disparity of a rectified pair at processing resolution.
+
+    Args:
+        left, right: (H, W, 3) RGB or (H, W) grey, uint8 or uint16; ``camera`` is their rig.
+        cfg: SGM settings; the pair is resized to ``cfg.processing_width``.
+        matcher: a StereoSGBM made by :func:`make_matcher` from ``cfg`` (reused by the node).
+
+    Returns:
+        (h, w) float32 disparity in px at processing resolution (0 = invalid) and the camera
+        scaled to that resolution.
+    """
+    cfg = cfg or StereoConfig()
+    gl, gr, cam = prepare_pair(left, right, camera, cfg.processing_width)
+    return disparity_grey(gl, gr, cam, cfg, matcher), cam

@@ -1,0 +1,268 @@
+"""The column dynamic program of the Stixel World, compiled with numba.
+
+Every band of cells (bottom to top, see :mod:`services.stixels.cells`) is cut into segments of
+class ground (0), object (1) or sky (2) minimising
+
+    Σ_segments [ data(segment) + semantic(segment) + segment_cost ] + Σ_transitions prior(lower → upper)
+
+* ground: each valid cell ~ outlier mixture around the road disparity of its row (σ grows with d);
+* object: each valid cell ~ outlier mixture around one disparity ``f`` per segment, ``f`` = the
+  mean of its valid cells; its cost comes from a per-band table of cumulative costs over a grid of
+  ``f`` (linear interpolation between bins), so a segment costs O(1) and the band O(n²);
+* sky: each valid cell ~ outlier mixture around 0; invalid cells are likelier on the sky
+  (``p_invalid_sky``) than elsewhere (``p_invalid``), which is how an unmatched sky wins;
+* priors: ground cannot follow ground, nothing follows the sky (it reaches the top), ground exists
+  only below the road's horizon; gravity (an object on ground sits at the road's disparity:
+  floating costs ``gravity_cost``, sinking ``below_ground_cost``); ordering (what is above an
+  object is not nearer than it: ``order_cost``).
+
+An object state carries the ``f`` of its best segment so the next transition can price ordering and
+gravity without enlarging the state (the usual approximation of the exact model).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+GROUND, OBJECT, SKY = 0, 1, 2
+INF = 1e30
+
+
+@numba.njit(cache=True)
+def _mixture_cost(x, sigma, p_out, uniform):
+    """−log(p_out·U + (1 − p_out)·N(x; 0, σ²))."""
+    g = math.exp(-0.5 * (x / sigma) ** 2) / (math.sqrt(2.0 * math.pi) * sigma)
+    return -math.log(p_out * uniform + (1.0 - p_out) * g)
+
+
+@numba.njit(cache=True)
+def _band(dcell, road, sem, use_sem, params, out_kb, out_kt, out_cls, out_f, out_sem, out_inl):
+    """Segments one band; writes them bottom-up into the ``out_*`` rows and returns their count."""
+    (sigma, road_rel, p_out, dmax, p_inv, p_inv_sky, step, seg_cost, grav_cost, below_cost,
+     grav_tol, order_cost, order_tol) = params
+    n = dcell.shape[0]
+    uniform = 1.0 / dmax
+    c_inv = -math.log(p_inv)
+    c_val = -math.log(1.0 - p_inv)
+    c_inv_sky = -math.log(p_inv_sky)
+    c_val_sky = -math.log(1.0 - p_inv_sky)
+
+    # prefix sums over cells (index k + 1 holds the sum of cells 0..k)
+    sv = np.zeros(n + 1)
+    nv = np.zeros(n + 1)
+    gc = np.zeros(n + 1)
+    sc = np.zeros(n + 1)
+    nog = np.zeros(n + 1)  # cells where no road exists (ground forbidden)
+    sf = np.zeros(n + 1)
+    so = np.zeros(n + 1)
+    sb = np.zeros(n + 1)
+    dmax_band = step
+    for k in range(n):
+        d = dcell[k]
+        valid = d > 0.0
+        sv[k + 1] = sv[k] + (d if valid else 0.0)
+        nv[k + 1] = nv[k] + (1.0 if valid else 0.0)
+        if valid and d > dmax_band:
+            dmax_band = d
+        r = road[k]
+        nog[k + 1] = nog[k] + (1.0 if r <= 0.0 else 0.0)
+        if valid:
+            sg = math.sqrt(sigma * sigma + (road_rel * r) ** 2)
+            gc[k + 1] = gc[k] + c_val + _mixture_cost(d - r, sg, p_out, uniform)
+            sc[k + 1] = sc[k] + c_val_sky + _mixture_cost(d, sigma, p_out, uniform)
+        else:
+            gc[k + 1] = gc[k] + c_inv
+            sc[k + 1] = sc[k] + c_inv_sky
+        if use_sem:
+            sf[k + 1] = sf[k] + sem[0, k]
+            so[k + 1] = so[k] + sem[1, k]
+            sb[k + 1] = sb[k] + sem[2, k]
+
+    # object cost table: oc[k + 1, b] = Σ_{cells ≤ k} cost(cell | f = b·step)
+    nb = int(dmax_band / step) + 3
+    far = _mixture_cost(1e3, sigma, p_out, uniform)
+    ts = 0.02 * sigma
+    ntab = int(8.0 * sigma / ts) + 1
+    tab = np.empty(ntab)
+    for j in range(ntab):
+        tab[j] = _mixture_cost(j * ts, sigma, p_out, uniform) - far
+    reach = int(8.0 * sigma / step) + 1
+    oc = np.zeros((n + 1, nb))
+    for k in range(n):
+        d = dcell[k]
+        if d > 0.0:
+            base = c_val + far
+            for b in range(nb):
+                oc[k + 1, b] = oc[k, b] + base
+            bc = int(d / step)
+            for b in range(max(0, bc - reach), min(nb, bc + reach + 2)):
+                j = int(abs(d - b * step) / ts + 0.5)
+                if j < ntab:
+                    oc[k + 1, b] += tab[j]
+        else:
+            for b in range(nb):
+                oc[k + 1, b] = oc[k, b] + c_inv
+
+    best = np.full((n, 3), INF)
+    arg_kb = np.zeros((n, 3), np.int32)
+    arg_prev = np.full((n, 3), -1, np.int32)
+    fobj = np.full(n, -1.0)
+
+    for kt in range(n):
+        ground_ok_top = nog[kt + 1] == 0.0  # all cells up to kt have a road
+        for kb in range(kt + 1):
+            j = kb - 1
+            # object segment kb..kt
+            cnt = nv[kt + 1] - nv[kb]
+            if cnt > 0.0:
+                f = (sv[kt + 1] - sv[kb]) / cnt
+                fb = f / step
+                b0 = int(fb)
+                t = fb - b0
+                co = (1.0 - t) * (oc[kt + 1, b0] - oc[kb, b0]) + t * (oc[kt + 1, b0 + 1] - oc[kb, b0 + 1])
+            else:
+                f = -1.0
+                co = (kt + 1 - kb) * c_inv
+            if use_sem:
+                co += min(so[kt + 1] - so[kb], sb[kt + 1] - sb[kb])
+            co += seg_cost
+            if kb == 0:
+                cand = co
+                prev = -1
+            else:
+                pg = best[j, GROUND]
+                if f >= 0.0:
+                    rg = road[j]
+                    if f < rg - grav_tol:
+                        pg += grav_cost
+                    elif f > rg + grav_tol:
+                        pg += below_cost
+                po = best[j, OBJECT]
+                if f >= 0.0 and fobj[j] >= 0.0 and f > fobj[j] + order_tol:
+                    po += order_cost
+                if pg <= po:
+                    cand = co + pg
+                    prev = GROUND
+                else:
+                    cand = co + po
+                    prev = OBJECT
+            if cand < best[kt, OBJECT]:
+                best[kt, OBJECT] = cand
+                arg_kb[kt, OBJECT] = kb
+                arg_prev[kt, OBJECT] = prev
+                fobj[kt] = f
+
+            # ground segment kb..kt (ground cannot follow ground: only from an object or the bottom)
+            if ground_ok_top:
+                cg = gc[kt + 1] - gc[kb] + seg_cost
+                if use_sem:
+                    cg += min(sf[kt + 1] - sf[kb], sb[kt + 1] - sb[kb])
+                if kb == 0:
+                    cand = cg
+                    prev = -1
+                else:
+                    po = best[j, OBJECT]
+                    if fobj[j] >= 0.0 and road[kb] > fobj[j] + order_tol:
+                        po += order_cost
+                    cand = cg + po
+                    prev = OBJECT
+                if cand < best[kt, GROUND]:
+                    best[kt, GROUND] = cand
+                    arg_kb[kt, GROUND] = kb
+                    arg_prev[kt, GROUND] = prev
+
+    # sky reaches the top of the band: only segments ending at n - 1
+    kt = n - 1
+    for kb in range(n):
+        cs = sc[n] - sc[kb] + seg_cost
+        if use_sem:
+            cs += sb[n] - sb[kb]
+        if kb == 0:
+            cand = cs
+            prev = -1
+        else:
+            j = kb - 1
+            if best[j, GROUND] <= best[j, OBJECT]:
+                cand = cs + best[j, GROUND]
+                prev = GROUND
+            else:
+                cand = cs + best[j, OBJECT]
+                prev = OBJECT
+        if cand < best[kt, SKY]:
+            best[kt, SKY] = cand
+            arg_kb[kt, SKY] = kb
+            arg_prev[kt, SKY] = prev
+
+    cls = GROUND
+    for c in (OBJECT, SKY):
+        if best[kt, c] < best[kt, cls]:
+            cls = c
+    # backtrack top-down, then write bottom-up
+    m = 0
+    while kt >= 0:
+        kb = arg_kb[kt, cls]
+        out_kb[m] = kb
+        out_kt[m] = kt
+        out_cls[m] = cls
+        cnt = nv[kt + 1] - nv[kb]
+        if cls == OBJECT:
+            f = fobj[kt]
+        elif cls == GROUND:
+            f = (sv[kt + 1] - sv[kb]) / cnt if cnt > 0 else -1.0
+        else:
+            f = 0.0
+        out_f[m] = f
+        inl = 0.0
+        if cls == OBJECT and cnt > 0:
+            for k in range(kb, kt + 1):
+                if dcell[k] > 0.0 and abs(dcell[k] - f) <= 2.0 * sigma:
+                    inl += 1.0
+            inl /= cnt
+        out_inl[m] = inl
+        lab = -1
+        if use_sem:
+            if cls == GROUND:
+                lab = 0 if sf[kt + 1] - sf[kb] <= sb[kt + 1] - sb[kb] else 2
+            elif cls == OBJECT:
+                lab = 1 if so[kt + 1] - so[kb] <= sb[kt + 1] - sb[kb] else 2
+            else:
+                lab = 2
+        out_sem[m] = lab
+        m += 1
+        nxt = arg_prev[kt, cls]
+        kt = kb - 1
+        cls = nxt
+    # reverse to bottom-up order
+    for i in range(m // 2):
+        a = m - 1 - i
+        out_kb[i], out_kb[a] = out_kb[a], out_kb[i]
+        out_kt[i], out_kt[a] = out_kt[a], out_kt[i]
+        out_cls[i], out_cls[a] = out_cls[a], out_cls[i]
+        out_f[i], out_f[a] = out_f[a], out_f[i]
+        out_sem[i], out_sem[a] = out_sem[a], out_sem[i]
+        out_inl[i], out_inl[a] = out_inl[a], out_inl[i]
+    return m
+
+
+@numba.njit(cache=True, parallel=True)
+def segment_bands(dcells, road, sem, use_sem, params):
+    """All bands: ``dcells`` (bands, n) float32, ``road`` (n,) per cell, ``sem`` (3, bands, n) costs.
+
+    Returns per band (bands, n) arrays of segment bottom cell, top cell, class, disparity, semantic
+    label (−1 without semantics) and inlier share, and (bands,) segment counts.
+    """
+    ncols, n = dcells.shape
+    kb = np.zeros((ncols, n), np.int32)
+    kt = np.zeros((ncols, n), np.int32)
+    cl = np.zeros((ncols, n), np.int8)
+    ff = np.zeros((ncols, n), np.float32)
+    sl = np.zeros((ncols, n), np.int8)
+    inl = np.zeros((ncols, n), np.float32)
+    counts = np.zeros(ncols, np.int32)
+    for c in numba.prange(ncols):
+        counts[c] = _band(dcells[c], road, sem[:, c, :], use_sem, params,
+                          kb[c], kt[c], cl[c], ff[c], sl[c], inl[c])
+    return kb, kt, cl, ff, sl, inl, counts

@@ -1,0 +1,76 @@
+"""`lostcargo bench` section uon: onnxruntime inference and UON stixel extraction timings."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from proto.messages import CameraModel
+from services.common.geometry import LAF_CAMERA_2048, road_disparity
+
+
+def _median_ms(fn, repetitions: int, warmup: int = 2) -> tuple[float, float]:
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(repetitions):
+        t0 = time.perf_counter()
+        fn()
+        times.append((time.perf_counter() - t0) * 1e3)
+    return float(np.median(times)), float(np.percentile(times, 90))
+
+
+def _scene(width: int, height: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, CameraModel]:
+    """A road-like test image and its flat-road disparity (timings do not depend on content much,
+    but the stixel step does depend on how many obstacle runs there are: the synthetic argmax below
+    has a realistic handful)."""
+    cam = LAF_CAMERA_2048.scaled(width)
+    rng = np.random.default_rng(seed)
+    img = rng.integers(0, 255, (height, width, 3), dtype=np.uint8)
+    v = np.arange(height, dtype=np.float64)[:, None]
+    disp = np.clip(road_disparity(v, cam), 0, None).astype(np.float32) * np.ones((1, width), np.float32)
+    return img, disp, cam
+
+
+def bench_uon(model_path: str | None = None, repetitions: int = 20, width: int = 1024, height: int = 512,
+              intra_op_threads: int = 2, stixel_width: int = 8) -> dict:
+    """Median timings (ms) of the UON channel at ``width`` x ``height`` on this machine's CPU/GPU."""
+    from services.uon.config import UonConfig, resolve_model_path
+    from services.uon.inference import load_checked
+    from services.uon.labels import BACKGROUND, FREE, OBSTACLE
+    from services.uon.stixels import argmax3, uon_stixels
+
+    cfg = UonConfig(intra_op_threads=intra_op_threads, input_width=width, stixel_width=stixel_width)
+    path = resolve_model_path(model_path or cfg.model_path)
+    model = load_checked(path, cfg.providers, (cfg.intra_op_threads, cfg.inter_op_threads), width)
+    img, disp, cam = _scene(width, height)
+    infer_med, infer_p90 = _median_ms(lambda: model.predict(img, width), repetitions)
+    probs = model.predict(img, width)
+
+    # an argmax with road, background and a dozen obstacle blobs of various sizes
+    argmax = np.full((height, width), BACKGROUND, np.uint8)
+    argmax[height // 2:] = FREE
+    rng = np.random.default_rng(1)
+    for _ in range(12):
+        h, w = rng.integers(2, 40), rng.integers(3, 60)
+        y, x = rng.integers(height // 2, height - h), rng.integers(0, width - w)
+        argmax[y:y + h, x:x + w] = OBSTACLE
+    stix_med, stix_p90 = _median_ms(lambda: uon_stixels(argmax, disp, cam, stixel_width, probs), repetitions)
+    full_med, _ = _median_ms(lambda: uon_stixels(argmax3(probs), disp, cam, stixel_width, probs), repetitions)
+    n_stixels = len(uon_stixels(argmax, disp, cam, stixel_width, probs)["u"])
+    argmax_med, _ = _median_ms(lambda: argmax3(probs), repetitions)
+    return {
+        "model": str(path),
+        "providers": model.providers,
+        "input_size": f"{width}x{height}",
+        "intra_op_threads": intra_op_threads,
+        "repetitions": repetitions,
+        "inference_median_ms": round(infer_med, 2),
+        "inference_p90_ms": round(infer_p90, 2),
+        "argmax_median_ms": round(argmax_med, 2),
+        "stixels_median_ms": round(stix_med, 3),
+        "stixels_p90_ms": round(stix_p90, 3),
+        "stixels_count": n_stixels,
+        "argmax_and_stixels_median_ms": round(full_med, 3),
+    }

@@ -1,0 +1,62 @@
+"""Configuration of the UON service (appearance channel)."""
+
+from __future__ import annotations
+
+import pathlib
+
+from pydantic import BaseModel, ConfigDict, Field
+
+REPO_ROOT = pathlib.Path(__file__).resolve().parents[2]
+DEFAULT_MODEL = "models/uon.onnx"
+KNOWN_PROVIDERS = ("CUDAExecutionProvider", "CPUExecutionProvider")
+
+
+def resolve_model_path(path: str | pathlib.Path) -> pathlib.Path:
+    """An absolute path stays; a relative one is taken from the working directory when it exists
+    there, else from the repository / package root (where ``models/uon.onnx`` ships)."""
+    p = pathlib.Path(path).expanduser()
+    if p.is_absolute() or p.exists():
+        return p.resolve()
+    return (REPO_ROOT / p).resolve()
+
+
+def available_providers(wanted: list[str]) -> list[str]:
+    """``wanted`` in order, keeping those this onnxruntime build offers (CPU always last resort)."""
+    import onnxruntime as ort
+
+    have = set(ort.get_available_providers())
+    out = [p for p in wanted if p in have]
+    if not out:
+        raise ValueError(f"none of the providers {wanted} is available; this onnxruntime offers {sorted(have)}")
+    return out
+
+
+class UonConfig(BaseModel):
+    """UON inference and stixel settings. Pixel values are at ``input_width`` unless said otherwise."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    model_path: str = Field(DEFAULT_MODEL, min_length=1,
+                            description="ONNX model; relative paths resolve against the working directory, "
+                                        "then the repository. Changing it hot-swaps the model after a check")
+    providers: list[str] = Field(list(KNOWN_PROVIDERS), min_length=1,
+                                 description="onnxruntime execution providers in order of preference; "
+                                             "unavailable ones are skipped")
+    intra_op_threads: int = Field(2, ge=0, le=64, description="onnxruntime threads inside one operator (0 = default)")
+    inter_op_threads: int = Field(1, ge=0, le=64, description="onnxruntime threads across operators (0 = default)")
+    input_width: int = Field(1024, ge=64, le=4096,
+                             description="width the left image is resized to for the network, px; the heat "
+                                         "map is published at this width (HeatMap.input_width says the camera's)")
+    stixel_width: int = Field(8, ge=1, le=64, description="stixel width at input_width, px")
+    obstacle_fraction: float = Field(0.5, gt=0.0, le=1.0,
+                                     description="share of obstacle pixels in a stixel row that makes it obstacle "
+                                                 "(0.5 = the paper's median)")
+    min_rows: int = Field(1, ge=1, le=256, description="shortest UON stixel kept, rows at input_width")
+    publish_heatmap: bool = Field(True, description="publish uon.heatmap (fusion needs it)")
+    disparity_wait_ms: float = Field(150.0, ge=0.0, le=5000.0,
+                                     description="how long a frame waits for its disparity before its stixels "
+                                                 "are published without distance, ms")
+    cache_frames: int = Field(8, ge=1, le=256, description="frames kept while waiting for the matching input")
+
+    def resolved_model_path(self) -> pathlib.Path:
+        return resolve_model_path(self.model_path)

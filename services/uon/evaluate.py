@@ -1,0 +1,87 @@
+"""Quick evaluation of a UON model on a Lost and Found style split (model card figures).
+
+Runs the deployed path (onnxruntime, :func:`services.uon.pipeline.run_uon` with the frame's
+disparity) and reports pixel metrics (per-class IoU, obstacle-vs-free-space AP) and object-level
+counts of the UON stixels (:func:`services.uon.metrics.object_counts`: detection rate, false
+positives per frame, frames with a false positive). The evaluation of record is ``lostcargo eval``;
+this one exists so training can be judged without the rest of the pipeline.
+
+    python -m services.uon.evaluate --data data/synth --split test [--model models/uon.onnx]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import numpy as np
+
+
+def evaluate(model_path: str, data: str, split: str = "test", limit: int | None = None,
+             input_width: int = 1024, stixel_width: int = 8, threads: int = 2, progress: bool = True,
+             **stixel_options) -> dict:
+    from tqdm import tqdm
+
+    from services.camera.laf import LafDataset
+    from services.uon.config import UonConfig, resolve_model_path
+    from services.uon.inference import load_checked, probs_at
+    from services.uon.labels import classes_from_labels
+    from services.uon.metrics import PixelMetrics, object_counts
+    from services.uon.pipeline import run_uon
+
+    cfg = UonConfig(model_path=model_path, input_width=input_width, stixel_width=stixel_width,
+                    intra_op_threads=threads, **stixel_options)
+    model = load_checked(resolve_model_path(model_path), cfg.providers, (threads, 1), input_width)
+    ds = LafDataset(data, split)
+    refs = ds.frames()[:limit] if limit else ds.frames()
+    pix = PixelMetrics()
+    tot = {"instances": 0, "detected": 0, "stixels": 0, "false_positives": 0}
+    frames_with_fp = 0
+    infer_ms = []
+    for ref in tqdm(refs, desc=f"evaluate {split}", unit="frame", disable=not progress):
+        f = ds.load(ref)
+        res = run_uon(model, f.left, f.camera, cfg, f.disparity)
+        infer_ms.append(res.infer_ms)
+        classes = classes_from_labels(f.labels)
+        pix.add(probs_at(res.probs, classes.shape), classes)
+        inst = f.instances if f.instances is not None else np.zeros(classes.shape, np.int32)
+        band = max(1, round(10 * classes.shape[1] / 2048))
+        c = object_counts(res.columns, classes, inst, band)
+        frames_with_fp += c["false_positives"] > 0
+        for k, v in c.items():
+            tot[k] += v
+    out = {"model": str(model.path), "data": str(data), "split": split, "frames": len(refs), **pix.summary()}
+    out["instances"] = tot["instances"]
+    out["detection_rate"] = tot["detected"] / tot["instances"] if tot["instances"] else float("nan")
+    out["fp_per_frame"] = tot["false_positives"] / max(1, len(refs))
+    out["frames_with_fp_pct"] = 100.0 * frames_with_fp / max(1, len(refs))
+    out["stixels_per_frame"] = tot["stixels"] / max(1, len(refs))
+    out["inference_median_ms"] = float(np.median(infer_ms)) if infer_ms else float("nan")
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--model", default="models/uon.onnx")
+    p.add_argument("--data", required=True)
+    p.add_argument("--split", default="test")
+    p.add_argument("--limit", type=int, default=None)
+    p.add_argument("--input-width", type=int, default=1024)
+    p.add_argument("--stixel-width", type=int, default=8)
+    p.add_argument("--obstacle-fraction", type=float, default=0.5)
+    p.add_argument("--min-rows", type=int, default=1)
+    p.add_argument("--threads", type=int, default=2)
+    a = p.parse_args(argv)
+    t0 = time.time()
+    res = evaluate(a.model, a.data, a.split, a.limit, a.input_width, a.stixel_width, a.threads,
+                   obstacle_fraction=a.obstacle_fraction, min_rows=a.min_rows)
+    res["wall_s"] = round(time.time() - t0, 1)
+    json.dump(res, sys.stdout, indent=1)
+    print()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,256 @@
+"""Training loop of the UON network (torch): class-weighted cross entropy on augmented crops.
+
+:func:`fit` trains on in-memory frames and validates once per epoch (per-class IoU,
+obstacle-vs-free-space AP, object-level detections of UON stixels); :func:`train` adds loading,
+checkpoints (``last.pt`` every epoch, ``best.pt`` by validation AP), ``resume`` and the ONNX export.
+The learning rate follows a warm-up and a cosine decay over the planned steps, or over the time
+budget when ``max_minutes`` is set and would end first, so a time-capped run still anneals.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import math
+import pathlib
+import random
+import time
+
+import numpy as np
+import torch
+from torch.nn import functional as F
+from tqdm import tqdm
+
+from services.uon.data import Augment, CropSampler, Frame, load_frames
+from services.uon.labels import OBSTACLE
+from services.uon.metrics import PixelMetrics, object_counts
+from services.uon.nets import WithSoftmax, build
+from services.uon.stixels import argmax3, uon_stixels
+
+log = logging.getLogger(__name__)
+
+
+@dataclasses.dataclass
+class TrainOptions:
+    data: str = "data/synth"
+    out: str = "models/uon.onnx"
+    arch: str = "fast"
+    width: float | None = None  # channel width (None = the architecture's default)
+    epochs: int = 20
+    steps_per_epoch: int = 250
+    batch_size: int = 8
+    crop_h: int = 192
+    crop_w: int = 384
+    image_width: int = 1024  # frames are resized to this width before cropping
+    lr: float = 2e-3
+    weight_decay: float = 1e-4
+    warmup_steps: int = 100
+    obstacle_weight: float = 4.0
+    p_obstacle: float = 0.6
+    scale_min: float = 0.7
+    scale_max: float = 1.4
+    val_every: int = 10  # every val_every-th frame of the train split is held out for validation
+    stixel_width: int = 8
+    seed: int = 0
+    threads: int = 2
+    device: str = "auto"  # auto = cuda when present, else cpu
+    checkpoints: str = "data/checkpoints"
+    resume: bool = False
+    max_minutes: float | None = None
+    limit_frames: int | None = None
+    progress: bool = True
+
+
+def pick_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
+def split_train_val(frames: list[Frame], every: int) -> tuple[list[Frame], list[Frame]]:
+    """Every ``every``-th frame is validation; a single frame is used for both."""
+    if len(frames) < 2 or every < 2:
+        return frames, frames[:1]
+    val = [f for i, f in enumerate(frames) if i % every == every - 1]
+    train = [f for i, f in enumerate(frames) if i % every != every - 1]
+    return train, val
+
+
+def class_weights(obstacle_weight: float) -> torch.Tensor:
+    w = torch.ones(3)
+    w[OBSTACLE] = obstacle_weight
+    return w
+
+
+@torch.no_grad()
+def validate(net: torch.nn.Module, frames: list[Frame], device: torch.device, stixel_width: int = 8,
+             progress: bool = False) -> dict[str, float]:
+    """Pixel and object metrics of ``net`` on full ``frames`` (the deployed softmax path)."""
+    was = net.training
+    net.eval()
+    model = WithSoftmax(net)
+    pix = PixelMetrics()
+    tot = {"instances": 0, "detected": 0, "stixels": 0, "false_positives": 0}
+    for f in tqdm(frames, desc="validate", unit="frame", disable=not progress, leave=False):
+        x = torch.from_numpy(f.image.transpose(2, 0, 1)[None].astype(np.float32)).to(device)
+        probs = model(x)[0].cpu().numpy()
+        pix.add(probs, f.classes)
+        argmax = argmax3(probs)
+        cols = uon_stixels(argmax, None, None, stixel_width, probs)
+        band = max(1, round(10 * f.classes.shape[1] / 2048))  # 0.25 deg, 10 px at 2048 wide
+        for k, v in object_counts(cols, f.classes, f.instances, band).items():
+            tot[k] += v
+    net.train(was)
+    out = pix.summary()
+    out["detection_rate"] = tot["detected"] / tot["instances"] if tot["instances"] else float("nan")
+    out["fp_per_frame"] = tot["false_positives"] / max(1, len(frames))
+    out["instances"] = tot["instances"]
+    out["frames"] = len(frames)
+    return out
+
+
+def _lr_factor(step: int, total_steps: int, elapsed_s: float, budget_s: float | None, warmup: int) -> tuple[float, float]:
+    progress = step / max(1, total_steps)
+    if budget_s:
+        progress = max(progress, elapsed_s / budget_s)
+    warm = min(1.0, (step + 1) / max(1, warmup))
+    return warm * 0.5 * (1 + math.cos(math.pi * min(1.0, progress))), progress
+
+
+def _seed_all(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed % (2**32))
+    torch.manual_seed(seed)
+
+
+def fit(train_frames: list[Frame], val_frames: list[Frame], opts: TrainOptions,
+        state: dict | None = None, on_epoch=None) -> tuple[torch.nn.Module, dict]:
+    """Train a fresh (or ``state``-restored) network; returns it and the run's state.
+
+    ``on_epoch(net, state)`` is called after each epoch's validation (checkpointing).
+    The returned state holds ``history``: one dict per epoch with the mean training loss and the
+    validation metrics.
+    """
+    _seed_all(opts.seed)
+    torch.set_num_threads(max(1, opts.threads))
+    device = pick_device(opts.device)
+    net = build(opts.arch, opts.width).to(device)
+    params = [p for p in net.parameters() if p.requires_grad]
+    optim = torch.optim.AdamW(params, lr=opts.lr, weight_decay=opts.weight_decay)
+    state = dict(state or {})
+    if "model" in state:
+        net.load_state_dict(state["model"])
+        optim.load_state_dict(state["optim"])
+    state.setdefault("epoch", 0)
+    state.setdefault("step", 0)
+    state.setdefault("elapsed_s", 0.0)
+    state.setdefault("history", [])
+    state.setdefault("best_score", -math.inf)
+    weights = class_weights(opts.obstacle_weight).to(device)
+    aug = Augment(scale_min=opts.scale_min, scale_max=opts.scale_max, p_obstacle=opts.p_obstacle)
+    total_steps = opts.epochs * opts.steps_per_epoch
+    budget_s = opts.max_minutes * 60 if opts.max_minutes else None
+    progress = 0.0
+    while state["epoch"] < opts.epochs and progress < 1.0:
+        epoch = state["epoch"]
+        # one sampler per epoch, seeded by epoch: a resumed run draws the same crops
+        sampler = CropSampler(train_frames, (opts.crop_h, opts.crop_w), seed=opts.seed * 100003 + epoch, aug=aug)
+        net.train()
+        losses = []
+        t_epoch = time.monotonic()
+        bar = tqdm(range(opts.steps_per_epoch), desc=f"epoch {epoch + 1}/{opts.epochs}", unit="step",
+                   disable=not opts.progress)
+        for _ in bar:
+            factor, progress = _lr_factor(state["step"], total_steps,
+                                          state["elapsed_s"] + time.monotonic() - t_epoch, budget_s, opts.warmup_steps)
+            if progress >= 1.0:
+                break
+            for g in optim.param_groups:
+                g["lr"] = opts.lr * factor
+            x, y = sampler.batch(opts.batch_size)
+            x, y = torch.from_numpy(x).to(device), torch.from_numpy(y).to(device)
+            loss = F.cross_entropy(net(x), y, weight=weights)
+            optim.zero_grad(set_to_none=True)
+            loss.backward()
+            optim.step()
+            losses.append(float(loss.detach()))
+            state["step"] += 1
+            bar.set_postfix(loss=f"{np.mean(losses[-20:]):.3f}", lr=f"{opts.lr * factor:.1e}")
+        state["elapsed_s"] += time.monotonic() - t_epoch
+        metrics = validate(net, val_frames, device, opts.stixel_width, opts.progress) if val_frames else {}
+        entry = {"epoch": epoch + 1, "steps": state["step"], "train_loss": float(np.mean(losses)) if losses else float("nan"),
+                 "elapsed_min": round(state["elapsed_s"] / 60, 2), **metrics}
+        state["history"].append(entry)
+        log.info("epoch %d: %s", epoch + 1, json.dumps({k: round(v, 4) if isinstance(v, float) else v
+                                                         for k, v in entry.items()}))
+        score = metrics.get("ap_obstacle_vs_free", float("nan"))
+        if not np.isfinite(score):
+            score = -entry["train_loss"]
+        state["improved"] = bool(score > state["best_score"])
+        if state["improved"]:
+            state["best_score"] = float(score)
+        state["epoch"] = epoch + 1
+        state["model"] = net.state_dict()
+        state["optim"] = optim.state_dict()
+        if on_epoch is not None:
+            on_epoch(net, state)
+    return net, state
+
+
+def train(opts: TrainOptions) -> dict:
+    """Load the data, train with checkpoints, export the best model to ``opts.out``; a summary dict."""
+    ckpt_dir = pathlib.Path(opts.checkpoints)
+    state = None
+    last = ckpt_dir / "last.pt"
+    if opts.resume:
+        if not last.exists():
+            raise FileNotFoundError(f"--resume given but {last} does not exist")
+        state = torch.load(last, map_location="cpu", weights_only=False)
+        saved = state.get("options", {})
+        for key in ("arch", "width"):
+            if saved.get(key) != getattr(opts, key):
+                raise ValueError(f"checkpoint {last} has {key}={saved.get(key)!r}, options say {getattr(opts, key)!r}")
+        log.info("resuming from %s at epoch %d", last, state["epoch"])
+    frames = load_frames(opts.data, "train", opts.image_width, opts.limit_frames, opts.progress)
+    train_frames, val_frames = split_train_val(frames, opts.val_every)
+    ckpt_dir.mkdir(parents=True, exist_ok=True)
+    log.info("%d training frames, %d validation frames (held out of the train split)", len(train_frames), len(val_frames))
+
+    def on_epoch(net: torch.nn.Module, st: dict) -> None:
+        st["options"] = dataclasses.asdict(opts)
+        torch.save(st, ckpt_dir / "last.tmp")
+        (ckpt_dir / "last.tmp").replace(last)
+        if st.get("improved"):
+            torch.save({"model": st["model"], "options": st["options"], "epoch": st["epoch"],
+                        "metrics": st["history"][-1]}, ckpt_dir / "best.pt")
+        (ckpt_dir / "history.json").write_text(json.dumps(st["history"], indent=1))
+
+    fit(train_frames, val_frames, opts, state, on_epoch)
+    return export_checkpoint(ckpt_dir / "best.pt", opts.out)
+
+
+def export_checkpoint(ckpt_path: str | pathlib.Path, out: str | pathlib.Path) -> dict:
+    """Export a ``best.pt``-style checkpoint to ONNX (softmax inside) and check parity."""
+    from services.uon.export import export_onnx, parity
+
+    ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=False)
+    o = ckpt["options"]
+    net = build(o["arch"], o["width"])
+    net.load_state_dict(ckpt["model"])
+    net.eval()
+    metrics = ckpt.get("metrics", {})
+    meta = {"arch": o["arch"], "width": o["width"], "epoch": ckpt.get("epoch"), "crop": [o["crop_h"], o["crop_w"]],
+            "image_width": o["image_width"], "obstacle_weight": o["obstacle_weight"],
+            "validation": {k: v for k, v in metrics.items() if isinstance(v, (int, float))}}
+    path = export_onnx(net, out, metadata=meta)
+    diff = parity(net, path)
+    if diff > 1e-4:
+        raise RuntimeError(f"exported {path} disagrees with torch by {diff:.2e} (> 1e-4)")
+    summary = {"onnx": str(path), "bytes": path.stat().st_size, "parity_max_abs": diff, "epoch": ckpt.get("epoch"),
+               "validation": metrics}
+    log.info("exported %s (%.1f kB, parity %.1e)", path, path.stat().st_size / 1e3, diff)
+    return summary
+
+
+__all__ = ["TrainOptions", "fit", "train", "validate", "export_checkpoint", "split_train_val"]

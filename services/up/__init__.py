@@ -1,0 +1,1 @@
+"""`lostcargo up`: the whole system on one machine, supervised."""

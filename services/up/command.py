@@ -1,0 +1,179 @@
+"""`lostcargo up`: the hub router, every service of this build and the gateway, supervised.
+
+Each is a separate OS process (``python -m services.cli ...``) on a loopback zenoh network whose
+hub is an embedded router. Ctrl-C or SIGTERM stops them all (services and gateway first, the hub
+last).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import socket
+import sys
+import threading
+
+from services.common.bus import HUB_ENDPOINT, BusOptions, open_session
+from services.up.supervisor import ChildSpec, RestartPolicy, Supervisor
+
+log = logging.getLogger("lostcargo.up")
+
+DEFAULT_HTTP = "127.0.0.1:8080"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--source", default="synth", help="camera source: synth (default, looping) | laf:DIR[:split]")
+    parser.add_argument("--http", default=DEFAULT_HTTP, metavar="HOST:PORT",
+                        help=f"gateway address (default {DEFAULT_HTTP})")
+    parser.add_argument("--hub", default=HUB_ENDPOINT, metavar="ENDPOINT", help=f"hub router endpoint (default {HUB_ENDPOINT})")
+    parser.add_argument("--vehicle", default=None, help="vehicle name in the key expressions (default ego)")
+    parser.add_argument("--state-dir", default=None, help="gateway state: config store and token (default ~/.local/state/lostcargo)")
+    parser.add_argument("--only", action="append", default=None, metavar="SERVICE",
+                        help="start only these services, repeatable (default every service of this build)")
+    parser.add_argument("--set", action="append", default=[], metavar="SERVICE.FIELD=JSON",
+                        help="config override for one service, e.g. --set camera.rate_hz=5 (repeatable)")
+    parser.add_argument("--no-gateway", action="store_true", help="do not start the gateway")
+    parser.add_argument("--max-crashes", type=int, default=5, help="crashes within a minute before a service is given up")
+
+
+def parse_endpoint(endpoint: str) -> tuple[str, int]:
+    proto, _, addr = endpoint.partition("/")
+    host, _, port = addr.rpartition(":")
+    if proto not in ("tcp", "udp") or not host or not port.isdigit():
+        raise ValueError(f"expected tcp/HOST:PORT, got {endpoint!r}")
+    return host.strip("[]"), int(port)
+
+
+def port_open(host: str, port: int) -> bool:
+    try:
+        socket.create_connection((host, port), timeout=0.2).close()
+        return True
+    except OSError:
+        return False
+
+
+def port_free(host: str, port: int) -> bool:
+    with socket.socket() as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind((host, port))
+            return True
+        except OSError:
+            return False
+
+
+def service_sets(items: list[str], services: list[str]) -> dict[str, list[str]]:
+    """``SERVICE.FIELD=JSON`` items → ``--set FIELD=JSON`` arguments per service."""
+    out: dict[str, list[str]] = {}
+    for item in items:
+        target, sep, value = item.partition("=")
+        service, dot, fld = target.partition(".")
+        if not sep or not dot or not fld:
+            raise ValueError(f"--set expects SERVICE.FIELD=JSON, got {item!r}")
+        if service not in services:
+            raise ValueError(f"--set {item!r}: {service!r} is not started (services: {', '.join(services)})")
+        out.setdefault(service, []).append(f"{fld}={value}")
+    return out
+
+
+def build_children(args: argparse.Namespace, services: list[str], log_level: str) -> list[ChildSpec]:
+    py = [sys.executable, "-m", "services.cli", "--log-level", log_level]
+    vehicle = ["--vehicle", args.vehicle] if args.vehicle else []
+    hub_host, hub_port = parse_endpoint(args.hub)
+    children = [ChildSpec("router", [*py, "router", "--listen", args.hub],
+                          ready=lambda: port_open(hub_host, hub_port), ready_timeout_s=30.0)]
+    sets = service_sets(args.set, services)
+    for name in services:
+        argv = [*py, "service", name, "--connect", args.hub, *vehicle]
+        if name == "camera":
+            argv += ["--source", args.source, "--loop"]
+        for s in sets.get(name, []):
+            argv += ["--set", s]
+        children.append(ChildSpec(name, argv))
+    if not args.no_gateway:
+        argv = [*py, "gateway", "--connect", args.hub, "--http", args.http, *vehicle]
+        if args.state_dir:
+            argv += ["--state-dir", args.state_dir]
+        for name in services:
+            argv += ["--require", name]
+        children.append(ChildSpec("gateway", argv))
+    return children
+
+
+def run(args: argparse.Namespace) -> int:
+    from services import registry
+    from services.gateway.command import parse_http
+    from services.gateway.settings import GatewaySettings
+    from services.gateway.token import TOKEN_ENV, TokenFileError, resolve_token
+    from services.up.reporter import SupervisorReporter
+
+    built = registry.available()
+    services = [s for s in (args.only or built)]
+    missing = [s for s in services if s not in built]
+    if missing:
+        print(f"lostcargo up: not in this build: {', '.join(missing)} (built: {', '.join(built)})", file=sys.stderr)
+        return 2
+    hub_host, hub_port = parse_endpoint(args.hub)
+    if port_open(hub_host, hub_port):
+        print(f"lostcargo up: something already listens on {args.hub} (another lostcargo up?); "
+              "stop it or pass --hub", file=sys.stderr)
+        return 2
+    log_level = logging.getLevelName(logging.getLogger().getEffectiveLevel())
+    token_line = ""
+    if not args.no_gateway:
+        host, port = parse_http(args.http)
+        if not port_free(host, port):
+            print(f"lostcargo up: HTTP address {args.http} is in use; pass --http HOST:PORT", file=sys.stderr)
+            return 2
+        overrides = {"state_dir": args.state_dir} if args.state_dir else {}
+        settings = GatewaySettings(http_host=host, http_port=port, **overrides)
+        try:
+            _, where = resolve_token(settings.api_token.get_secret_value() if settings.api_token else None,
+                                     settings.token_path)
+        except TokenFileError as exc:
+            print(f"lostcargo up: {exc}", file=sys.stderr)
+            return 2
+        token_line = f"API token (for writes): {'$' + where if where == TOKEN_ENV else where}"
+
+    try:
+        children = build_children(args, services, log_level)
+    except ValueError as exc:
+        print(f"lostcargo up: {exc}", file=sys.stderr)
+        return 2
+    supervisor = Supervisor(children, RestartPolicy(max_crashes=args.max_crashes))
+    stop = threading.Event()
+
+    def on_signal(signum, _frame) -> None:
+        log.info("signal %d: stopping every process", signum)
+        stop.set()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+
+    session = None
+    reporter = None
+    code = 0
+    try:
+        supervisor.start_all()
+        opts = BusOptions(connect=[args.hub], vehicle=args.vehicle or BusOptions().vehicle)
+        session = open_session(opts)
+        reporter = SupervisorReporter(session, opts.vehicle, supervisor)
+        reporter.start()
+        reporter.state = "running"
+        print(f"lostcargo up: {', '.join(services)} on {args.hub}", flush=True)
+        if not args.no_gateway:
+            print(f"gateway: http://{args.http}/  (status http://{args.http}/status)", flush=True)
+            print(token_line, flush=True)
+        supervisor.run(stop)
+    except RuntimeError as exc:
+        print(f"lostcargo up: {exc}", file=sys.stderr)
+        code = 1
+    finally:
+        # leave the bus before the hub goes, then stop the children (the hub last)
+        if reporter is not None:
+            reporter.close()
+        if session is not None:
+            session.close()
+        supervisor.stop_all()
+    return code

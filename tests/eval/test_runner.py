@@ -1,0 +1,149 @@
+"""Tallies, sweep, pixel figures and the report files, on hand-made frames with known answers."""
+
+import json
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from proto.messages import CameraModel
+from services.common.stixels import make_columns
+from services.eval.metric import FrameMatch
+from services.eval.pixel import PixelTally
+from services.eval.runner import Evaluation, FrameResult, run_frames, table_markdown, write_report
+from services.eval.tally import GtObject, MethodTally, ThresholdSweep
+
+CAM = CameraModel(fx=229.2, fy=229.2, u0=50.0, v0=20.0, baseline_m=0.2, height_m=1.2, pitch_rad=0.0,
+                  width=100, height=60)  # 0.25° ≈ 1 px at this focal length
+
+
+@dataclass
+class Obj:
+    instance_id: int
+    distance_m: float
+    height_m: float
+    height_px: float
+
+
+@dataclass
+class Frame:
+    labels: np.ndarray
+    instances: np.ndarray
+    camera: CameraModel
+    objs: list
+
+    def instances_gt(self):
+        return self.objs
+
+
+def frame():
+    labels = np.zeros((60, 100), np.uint8)
+    labels[20:] = 1
+    labels[40:50, 40:60] = 2
+    labels[40:50, 80:90] = 2
+    inst = np.zeros((60, 100), np.int32)
+    inst[40:50, 40:60] = 2001
+    inst[40:50, 80:90] = 2002
+    return Frame(labels, inst, CAM, [Obj(2001, 15.0, 0.3, 10.0), Obj(2002, 45.0, 0.2, 10.0)])
+
+
+def stixels(*rects, conf=None):
+    n = len(rects)
+    u, w, t, b = zip(*rects) if n else ((), (), (), ())
+    return make_columns(n, u=u, width=w, v_top=t, v_bottom=b, confidence=conf if conf is not None else [1.0] * n)
+
+
+ON_A = (42, 4, 40, 49)  # true positive on instance 2001
+ON_B = (82, 4, 40, 49)  # on 2002
+ROAD = (10, 4, 30, 39)  # false positive
+
+
+def test_table_figures_over_two_frames():
+    ev = Evaluation(["fpht", "uon"])
+    results = [
+        FrameResult(methods={"fpht": stixels(ON_A, ROAD), "uon": stixels(ON_A, ON_B)}),
+        FrameResult(methods={"fpht": stixels(), "uon": stixels(ON_B)}),
+    ]
+    it = iter(results)
+    run_frames([frame(), frame()], lambda f: next(it), ev)
+    m = ev.metrics("toy", "test")
+    assert (m["frames"], m["objects"]) == (2, 4)
+    f, u = m["methods"]["fpht"], m["methods"]["uon"]
+    assert f["detection_rate"] == 0.25 and f["fp_per_frame"] == 0.5 and f["frames_with_fp"] == 0.5
+    assert u["detection_rate"] == 0.75 and u["fp_per_frame"] == 0.0
+    # distance bins: the 15 m objects are in 10-20 m, the 45 m ones in 40-50 m
+    by = {b["min_m"]: b for b in u["by_distance"]}
+    assert by[10.0]["objects"] == 2 and by[10.0]["detection_rate"] == 0.5
+    assert by[40.0]["objects"] == 2 and by[40.0]["detection_rate"] == 1.0
+    assert by[40.0]["detection_rate_cumulative"] == 0.75
+    assert by[0.0]["detection_rate"] is None
+
+
+def test_threshold_sweep_decides_detections_and_false_positives():
+    sweep = ThresholdSweep()
+    m = FrameMatch(tp=np.array([True, True, False]), fp=np.array([False, False, True]),
+                   instance=np.array([1, 1, 0]), free_fraction=np.zeros(3), obstacle_fraction=np.zeros(3),
+                   detected={1})
+    sweep.add(m, np.array([0.4, 0.8, 0.6]), [GtObject(1, 10, 0.1, 5), GtObject(2, 10, 0.1, 5)])
+    c = {p["p_thresh"]: p for p in sweep.curve([0.5, 0.7, 0.9])}
+    assert c[0.5]["detection_rate"] == 0.5 and c[0.5]["fp_per_frame"] == 1.0
+    assert c[0.7]["detection_rate"] == 0.5 and c[0.7]["fp_per_frame"] == 0.0
+    assert c[0.9]["detection_rate"] == 0.0 and c[0.9]["frames_with_fp"] == 0.0
+
+
+def test_method_tally_counts_frames_without_objects():
+    t = MethodTally()
+    m = FrameMatch(tp=np.zeros(2, bool), fp=np.ones(2, bool), instance=np.zeros(2, np.int64),
+                   free_fraction=np.ones(2), obstacle_fraction=np.zeros(2))
+    t.add(m, [])
+    s = t.summary()
+    assert s["objects"] == 0 and s["fp_per_frame"] == 2.0 and s["frames_with_fp"] == 1.0
+
+
+class TestPixel:
+    def test_average_precision_by_hand(self):
+        # scores: obstacle 0.9, free 0.8, obstacle 0.7, free 0.1 -> precision 1 at recall 0.5, 2/3 at recall 1
+        acc = PixelTally(bins=10)
+        acc.add(np.array([[0.95, 0.85, 0.75, 0.15]]), np.array([[2, 1, 2, 1]], np.uint8))
+        s = acc.summary()
+        assert s["ap"] == pytest.approx(0.5 * 1.0 + 0.5 * 2 / 3)
+        assert s["fpr_at_95_tpr"] == pytest.approx(0.5)
+
+    def test_background_pixels_do_not_count(self):
+        acc = PixelTally(bins=10)
+        acc.add(np.array([[0.95, 0.99, 0.15]]), np.array([[2, 0, 1]], np.uint8))
+        s = acc.summary()
+        assert (s["obstacle_pixels"], s["free_space_pixels"]) == (1, 1) and s["ap"] == 1.0
+
+    def test_no_obstacle_pixels_gives_no_figure(self):
+        acc = PixelTally()
+        acc.add(np.zeros((2, 2)), np.ones((2, 2), np.uint8))
+        assert acc.summary()["ap"] is None
+
+
+def test_report_files(tmp_path):
+    ev = Evaluation(["fusion-prob", "fusion-or"])
+    score = np.zeros((60, 100), np.float32)
+    score[frame().labels >= 2] = 0.9  # every obstacle pixel above every free one
+    cands = stixels(ON_A, ROAD, conf=[0.9, 0.4])
+    ev.add(frame().labels, frame().instances, CAM.fx, [GtObject(2001, 15.0, 0.3, 10.0)],
+           FrameResult(methods={"fusion-prob": stixels(ON_A), "fusion-or": stixels(ON_A, ROAD)},
+                       candidates=cands, obstacle_score=score, timings_ms={"fusion": 1.0}))
+    files = write_report(ev.metrics("toy", "test"), tmp_path)
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert set(metrics["methods"]) == {"fusion-prob", "fusion-or"}
+    assert metrics["pixel"]["ap"] == pytest.approx(1.0)
+    sweep = {c["p_thresh"]: c for c in metrics["threshold_sweep"]["curve"]}
+    assert sweep[0.3]["fp_per_frame"] == 1.0 and sweep[0.5]["fp_per_frame"] == 0.0
+    table = (tmp_path / "table.md").read_text()
+    assert "| Fusion-Prob | ✓ | ✓ | 100.0 | 0.000 | 0.0 | 82.8 | 0.496 | 24.4 |" in table
+    assert "| Fusion-OR | ✓ | ✓ | 100.0 | 1.000 | 100.0 |" in table
+    assert table.index("Fusion-OR") < table.index("Fusion-Prob")  # the paper's row order
+    for name in ("fig4_detection_rate_over_distance", "fig5_detection_rate_over_height", "fig6_detection_rate_vs_fp"):
+        assert files[name].stat().st_size > 1000
+
+
+def test_missing_method_result_is_an_error():
+    ev = Evaluation(["fpht"])
+    with pytest.raises(KeyError, match="fpht"):
+        ev.add(frame().labels, frame().instances, CAM.fx, [], FrameResult(methods={}))

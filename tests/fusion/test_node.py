@@ -1,0 +1,72 @@
+"""The fusion node driven in-process with an injected session that records what it publishes."""
+
+import time
+
+import numpy as np
+
+from proto import messages as m
+from proto.schema import decode
+from services.fusion.config import FusionConfig
+from services.fusion.node import FusionNode
+from tests.fusion.test_frame import CAM_IN, IN_H, IN_W, messages
+
+
+class _Publisher:
+    def __init__(self, key, sink):
+        self.key, self.sink = key, sink
+
+    def put(self, payload):
+        self.sink.append((self.key, payload))
+
+
+class RecordingSession:
+    def __init__(self):
+        self.sent = []
+
+    def declare_publisher(self, key, **_):
+        return _Publisher(key, self.sent)
+
+    def of(self, suffix, cls):
+        return [decode(p, cls) for k, p in self.sent if k.endswith(suffix)]
+
+
+def camera_frame(fid):
+    img = np.zeros((IN_H, IN_W, 3), np.uint8)
+    return m.StereoFrame(header=m.Header("t", fid, 123), camera=CAM_IN, left=img, right=img)
+
+
+STREAM = {"disparity": "stereo.disparity", "heatmap": "uon.heatmap", "uon": "uon.stixels", "fpht": "fpht.stixels"}
+
+
+def test_every_camera_frame_yields_one_fused_frame_or_one_drop():
+    session = RecordingSession()
+    node = FusionNode(session, config=FusionConfig(deadline_ms=50.0))
+    node.setup()
+    for fid in (1, 2, 3):
+        node.handle("camera.stereo", camera_frame(fid))
+    for part, msg in messages(1).items():
+        node.handle(STREAM[part], msg)  # frame 1 complete: published at once
+    assert [f.header.frame_id for f in session.of("fusion/stixels", m.StixelFrame)] == [1]
+    for part, msg in messages(2).items():
+        if part != "fpht":
+            node.handle(STREAM[part], msg)  # frame 2 lacks FPHT; frame 3 has only its camera header
+    time.sleep(0.08)
+    node.tick()
+    fused = session.of("fusion/stixels", m.StixelFrame)
+    dropped = session.of("dropped/fusion", m.FrameDropped)
+    assert [f.header.frame_id for f in fused] == [1, 2]
+    assert not fused[0].degraded and fused[1].degraded and fused[1].missing == ["fpht.stixels"]
+    assert len(fused[1]) == 1 and fused[1].channels.tolist() == [m.CHANNEL_UON]
+    assert [(d.header.frame_id, d.stage) for d in dropped] == [(3, "fusion")]
+    assert "no detector output" in dropped[0].reason
+    assert node.status_extra()["frames"] == {"complete": 1, "degraded": 1, "dropped": 1}
+
+
+def test_config_change_moves_the_deadline():
+    node = FusionNode(RecordingSession(), config=FusionConfig())
+    node.setup()
+    update = m.ConfigUpdate("fusion", 1, FusionConfig(deadline_ms=10.0).model_dump())
+    ack = node.apply_update(update)
+    assert ack.accepted and node.join.deadline_s == 0.01
+    bad = node.apply_update(m.ConfigUpdate("fusion", 2, {"p_thresh": 1.5}))
+    assert not bad.accepted and "p_thresh" in bad.error and node.config.p_thresh == 0.7

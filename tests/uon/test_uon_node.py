@@ -1,0 +1,131 @@
+"""The uon node driven in-process with a session that records what it publishes."""
+
+import time
+
+import numpy as np
+import pytest
+
+from proto import messages as m
+from proto.schema import decode
+from services.common.geometry import LAF_CAMERA_2048
+from services.uon.config import UonConfig
+from services.uon.node import UonNode
+
+W, H = 256, 128
+CAM = LAF_CAMERA_2048.scaled(W)
+
+
+class _Publisher:
+    def __init__(self, key, sink):
+        self.key, self.sink = key, sink
+
+    def put(self, payload):
+        self.sink.append((self.key, payload))
+
+
+class RecordingSession:
+    def __init__(self):
+        self.sent = []
+
+    def declare_publisher(self, key, **_):
+        return _Publisher(key, self.sent)
+
+    def of(self, suffix, cls):
+        return [decode(p, cls) for k, p in self.sent if k.endswith(suffix)]
+
+
+def scene():
+    """Grey road below row 64, black above, a red 16x10 block at rows 90..99, columns 64..79."""
+    img = np.zeros((H, W, 3), np.uint8)
+    img[64:] = 100
+    img[90:100, 64:80] = (255, 0, 0)
+    return img
+
+
+def camera_frame(fid, img=None):
+    img = scene() if img is None else img
+    return m.StereoFrame(header=m.Header("t", fid, 1), camera=CAM, left=img, right=img)
+
+
+def disparity_frame(fid, value=6.0, width=W):
+    cam = CAM.scaled(width)
+    d = np.full((cam.height, cam.width), value, np.float32)
+    return m.Disparity(header=m.Header("t", fid, 1), camera=cam, disparity=d.astype(np.float16), input_width=W)
+
+
+@pytest.fixture
+def node(oracle_model):
+    n = UonNode(RecordingSession(), config=UonConfig(model_path=str(oracle_model), input_width=128,
+                                                     stixel_width=4, disparity_wait_ms=30, intra_op_threads=1))
+    n.setup()
+    return n
+
+
+def test_heatmap_at_once_and_stixels_with_distance_when_disparity_comes(node):
+    node.handle("camera.stereo", camera_frame(1))
+    heat = node.session.of("uon/heatmap", m.HeatMap)
+    assert len(heat) == 1 and heat[0].header.frame_id == 1
+    assert heat[0].probs.shape == (3, 64, 128) and heat[0].probs.dtype == np.uint8 and heat[0].input_width == W
+    assert heat[0].probs[1, 47, 35] > 250  # the red block, at processing width 128
+    assert node.session.of("uon/stixels", m.StixelFrame) == []
+    node.handle("stereo.disparity", disparity_frame(1, value=6.0, width=512))  # another grid: rescaled
+    (st,) = node.session.of("uon/stixels", m.StixelFrame)
+    assert not st.degraded and st.producer == "uon" and st.stixel_width == 8
+    # in input pixels: columns 64..79 (two stixels of 8), rows 90..99
+    assert st.u.tolist() == [64, 72] and st.width.tolist() == [8, 8]
+    # rows 45..49 at processing size; services.common.stixels.scale_columns maps the inclusive
+    # last row 49 to 98 (ceil(49·2)), not 99: accept both until it scales v_bottom + 1
+    assert st.v_top.min() == 90 and st.v_bottom.max() in (98, 99)
+    # disparity 6 px at 512 wide = 3 px in input pixels (256 wide)
+    assert st.disparity.tolist() == pytest.approx([3.0, 3.0], rel=1e-3)
+    assert st.distance_m[0] == pytest.approx(CAM.fx * CAM.baseline_m / 3.0, rel=1e-3)
+    assert (st.channels == m.CHANNEL_UON).all() and (st.confidence > 0.9).all()
+
+
+def test_disparity_first_pairs_at_once(node):
+    node.handle("stereo.disparity", disparity_frame(5))
+    node.handle("camera.stereo", camera_frame(5))
+    (st,) = node.session.of("uon/stixels", m.StixelFrame)
+    assert st.header.frame_id == 5 and not st.degraded and np.isfinite(st.distance_m).all()
+
+
+def test_no_disparity_in_time_publishes_without_distance(node):
+    node.handle("camera.stereo", camera_frame(2))
+    node.tick()
+    assert node.session.of("uon/stixels", m.StixelFrame) == []  # still waiting
+    time.sleep(0.05)
+    node.tick()
+    (st,) = node.session.of("uon/stixels", m.StixelFrame)
+    assert st.degraded and st.missing == ["stereo.disparity"] and len(st) == 2
+    assert np.isinf(st.distance_m).all()
+    node.handle("stereo.disparity", disparity_frame(2))  # too late: nothing more for frame 2
+    assert len(node.session.of("uon/stixels", m.StixelFrame)) == 1
+    assert node.status_extra()["without_disparity"] == 1
+
+
+def test_empty_road_gives_an_empty_stixel_frame(node):
+    img = scene()
+    img[90:100, 64:80] = 100
+    node.handle("stereo.disparity", disparity_frame(3))
+    node.handle("camera.stereo", camera_frame(3, img))
+    (st,) = node.session.of("uon/stixels", m.StixelFrame)
+    assert len(st) == 0 and st.header.frame_id == 3
+
+
+def test_hot_swap_validates_first(node, random_model, tmp_path):
+    old = node.model
+    bad = tmp_path / "broken.onnx"
+    bad.write_bytes(b"\x00garbage")
+    ack = node.apply_update(m.ConfigUpdate("uon", 1, UonConfig(model_path=str(bad)).model_dump()))
+    assert not ack.accepted and "broken.onnx" in ack.error
+    assert node.model is old and node.config.model_path != str(bad)
+    ack = node.apply_update(m.ConfigUpdate("uon", 2, {**node.config.model_dump(), "model_path": str(random_model)}))
+    assert ack.accepted, ack.error
+    assert node.model is not old and node.model.path == random_model
+    assert node.status_extra()["model_swaps"] == 1
+
+
+def test_missing_model_fails_setup_naming_the_file(tmp_path):
+    n = UonNode(RecordingSession(), config=UonConfig(model_path=str(tmp_path / "absent.onnx")))
+    with pytest.raises(ValueError, match="absent.onnx"):
+        n.setup()

@@ -1,0 +1,60 @@
+"""The shipped model (models/uon.onnx) on rendered scenes with known answers."""
+
+import numpy as np
+import pytest
+
+from services.camera.synth.render import render
+from services.camera.synth.scene import simple_scene
+from services.common.geometry import LAF_CAMERA_2048
+from services.uon.config import UonConfig
+from services.uon.inference import load_checked
+from services.uon.labels import FREE, OBSTACLE, classes_from_labels
+from services.uon.pipeline import run_uon
+
+CFG = UonConfig()
+SHIPPED = CFG.resolved_model_path()
+CAM = LAF_CAMERA_2048.scaled(1024)
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def model():
+    if not SHIPPED.exists():
+        pytest.fail(f"the shipped model {SHIPPED} is missing (train it: see models/MODEL_CARD.md)")
+    return load_checked(SHIPPED, ["CPUExecutionProvider"], (2, 1), CFG.input_width)
+
+
+def _on(cols, mask):
+    """Fraction of each stixel's area lying on ``mask`` (input pixels)."""
+    out = []
+    for u, w, v0, v1 in zip(cols["u"], cols["width"], cols["v_top"], cols["v_bottom"]):
+        out.append(mask[v0:v1 + 1, u:u + w].mean())
+    return np.array(out)
+
+
+def test_metadata_describes_the_model(model):
+    assert model.metadata["arch"] in ("fast", "googlenet")
+    assert SHIPPED.stat().st_size <= 20e6
+
+
+def test_finds_a_30cm_box_at_15m(model):
+    box = dict(shape="box", distance_m=15.0, lateral_m=0.3, width_m=0.3, height_m=0.3, depth_m=0.3,
+               color=(0.6, 0.45, 0.25))
+    r = render(simple_scene(obstacles=[box], seed=3), CAM, noise_sigma=1.0, seed=3)
+    cls = classes_from_labels(r.labels)
+    assert (cls == OBSTACLE).sum() > 200  # the box is there, about 22 px tall
+    res = run_uon(model, r.left, r.camera, CFG, r.disparity)
+    on_box = _on(res.columns, cls == OBSTACLE)
+    assert (on_box > 0.5).any(), f"no UON stixel on the box; stixels: {list(zip(res.columns['u'], res.columns['v_top']))}"
+    hit = on_box > 0.5
+    assert res.columns["distance_m"][hit] == pytest.approx(15.0, rel=0.15)
+    assert not (_on(res.columns, cls == FREE) > 0.5).any(), "a UON stixel on free space"
+
+
+def test_reports_nothing_on_an_empty_road(model):
+    r = render(simple_scene(seed=5), CAM, noise_sigma=1.0, seed=5)
+    res = run_uon(model, r.left, r.camera, CFG, r.disparity)
+    assert len(res.columns["u"]) == 0, (
+        f"{len(res.columns['u'])} stixels on an empty road at "
+        f"{list(zip(res.columns['u'].tolist(), res.columns['v_top'].tolist()))}")

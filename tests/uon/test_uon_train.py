@@ -1,0 +1,119 @@
+"""Training on tiny rendered scenes: the loss goes down; the command checkpoints, resumes, exports."""
+
+import json
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from services.camera.laf import FrameRef, LafDataset, write_frame  # noqa: E402
+from services.camera.synth.render import render  # noqa: E402
+from services.camera.synth.scene import simple_scene  # noqa: E402
+from services.cli import main  # noqa: E402
+from services.common.geometry import LAF_CAMERA_2048  # noqa: E402
+from services.uon.data import CropSampler, frame_from_arrays  # noqa: E402
+from services.uon.inference import load_checked  # noqa: E402
+from services.uon.labels import BACKGROUND, FREE, OBSTACLE, classes_from_labels  # noqa: E402
+from services.uon.nets import build  # noqa: E402
+from services.uon.train import TrainOptions, class_weights, fit  # noqa: E402
+
+W, H = 256, 128
+
+
+def _scene(k: int):
+    obstacles = [dict(shape="box", distance_m=7.0 + 2 * k, lateral_m=-0.8 + 0.8 * k, width_m=0.6,
+                      height_m=0.4, depth_m=0.4, color=(0.7, 0.15, 0.1))]
+    return render(simple_scene(obstacles=obstacles, seed=k), LAF_CAMERA_2048.scaled(W), seed=k)
+
+
+@pytest.fixture(scope="module")
+def rendered():
+    return [_scene(k) for k in range(3)]
+
+
+@pytest.fixture(scope="module")
+def dataset(rendered, tmp_path_factory):
+    root = tmp_path_factory.mktemp("synth")
+    for k, r in enumerate(rendered):
+        write_frame(root, "train", FrameRef("tiny", 0, k), left=r.left, right=r.right, camera=r.camera,
+                    disparity=r.disparity, labels=r.labels, instances=r.instances)
+    return root
+
+
+def test_label_mapping_follows_uon_classes(rendered):
+    r = rendered[0]
+    cls = classes_from_labels(r.labels)
+    assert (cls[r.labels == 0] == BACKGROUND).all()
+    assert (cls[r.labels == 1] == FREE).all()
+    assert (cls[r.labels >= 2] == OBSTACLE).all() and (cls == OBSTACLE).any()
+
+
+def test_crops_centre_on_obstacles(rendered):
+    frames = [frame_from_arrays(r.left, r.labels, r.instances) for r in rendered]
+    sampler = CropSampler(frames, (64, 96), seed=0)
+    sampler.aug.p_obstacle = 1.0
+    x, y = sampler.batch(16)
+    assert x.shape == (16, 3, 64, 96) and x.dtype == np.float32 and y.shape == (16, 64, 96)
+    assert 0 <= x.min() and x.max() <= 255
+    assert sum((yi == OBSTACLE).any() for yi in y) >= 14  # (scale jitter may cut an edge case)
+
+
+def test_a_few_steps_lower_the_loss(rendered):
+    frames = [frame_from_arrays(r.left, r.labels, r.instances) for r in rendered]
+    opts = TrainOptions(arch="fast", width=8, epochs=1, steps_per_epoch=40, batch_size=4, crop_h=64, crop_w=128,
+                        lr=5e-3, warmup_steps=5, threads=2, progress=False, device="cpu")
+    x, y = CropSampler(frames, (64, 128), seed=99).batch(8)
+    x, y = torch.from_numpy(x), torch.from_numpy(y)
+    weights = class_weights(opts.obstacle_weight)
+
+    def loss_of(net):
+        net.train()  # batch statistics: comparable before and after
+        with torch.no_grad():
+            return float(torch.nn.functional.cross_entropy(net(x), y, weight=weights))
+
+    torch.manual_seed(opts.seed)
+    before = loss_of(build("fast", 8))  # fit() builds the same initial weights from the same seed
+    net, state = fit(frames[:2], frames[2:], opts)
+    after = loss_of(net)
+    assert after < 0.7 * before, (before, after)
+    h = state["history"][0]
+    assert {"iou_obstacle", "ap_obstacle_vs_free", "detection_rate", "fp_per_frame"} <= set(h)
+
+
+def test_train_command_checkpoints_resumes_and_exports(dataset, tmp_path):
+    out = tmp_path / "uon.onnx"
+    ck = tmp_path / "ck"
+    common = ["train", "--data", str(dataset), "--out", str(out), "--width", "4", "--steps-per-epoch", "3",
+              "--batch-size", "2", "--crop", "64", "96", "--image-width", str(W), "--checkpoints", str(ck),
+              "--threads", "1", "--no-progress", "--device", "cpu", "--val-every", "3"]
+    assert main(common + ["--epochs", "1"]) == 0
+    assert (ck / "last.pt").exists() and (ck / "best.pt").exists()
+    assert len(json.loads((ck / "history.json").read_text())) == 1
+    assert main(common + ["--epochs", "2", "--resume"]) == 0
+    hist = json.loads((ck / "history.json").read_text())
+    assert [h["epoch"] for h in hist] == [1, 2] and hist[1]["steps"] == 6
+    model = load_checked(out)
+    assert model.metadata["arch"] == "fast"
+    assert model.predict(np.zeros((H, W, 3), np.uint8)).shape == (3, H, W)
+
+
+def test_resume_refuses_another_architecture(dataset, tmp_path):
+    ck = tmp_path / "ck"
+    base = ["train", "--data", str(dataset), "--out", str(tmp_path / "m.onnx"), "--steps-per-epoch", "1",
+            "--batch-size", "1", "--crop", "32", "64", "--image-width", str(W), "--checkpoints", str(ck),
+            "--no-progress", "--epochs", "1", "--device", "cpu", "--threads", "1"]
+    assert main(base + ["--width", "4"]) == 0
+    with pytest.raises(ValueError, match="width"):
+        main(base + ["--width", "8", "--resume", "--epochs", "2"])
+
+
+def test_training_never_reads_the_test_split(rendered, tmp_path):
+    # a folder holding only a test split is refused: the loader asks for the train split alone
+    r = rendered[0]
+    write_frame(tmp_path, "test", FrameRef("t", 0, 0), left=r.left, right=r.right, camera=r.camera,
+                labels=r.labels, instances=r.instances)
+    assert len(LafDataset(tmp_path, "test")) == 1
+    with pytest.raises(ValueError, match="leftImg8bit/train"):
+        main(["train", "--data", str(tmp_path), "--out", str(tmp_path / "m.onnx"), "--no-progress",
+              "--checkpoints", str(tmp_path / "ck")])

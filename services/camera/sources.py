@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 
 from services.camera.config import CameraConfig
-from services.camera.laf import LafDataset, LafFrame
+from services.camera.laf import LafDataset, LafError, LafFrame, frame_paths
 from services.common.paths import state_dir
 
 log = logging.getLogger(__name__)
@@ -47,7 +47,7 @@ class SynthSource:
         base = Path(cfg.cache_dir) if cfg.cache_dir else state_dir() / "synth-cache"
         self.root = base / f"{cfg.synth_width}x{cfg.synth_height}-seed{cfg.synth_seed}-n{cfg.synth_frames}"
         self.expected = cfg.synth_frames
-        self.dataset = LafDataset(self.root, SYNTH_SPLIT)
+        self.dataset: LafDataset | None = None  # the folder may not exist before the first frame
         self.refs = self._complete()
         self.proc: subprocess.Popen | None = None
         if len(self.refs) < self.expected:
@@ -55,7 +55,7 @@ class SynthSource:
             cmd = [sys.executable, "-m", "services.cli", "synth", "--out", str(self.root), "--split", SYNTH_SPLIT,
                    "--frames", str(cfg.synth_frames), "--seed", str(cfg.synth_seed),
                    "--width", str(cfg.synth_width), "--height", str(cfg.synth_height),
-                   "--workers", str(cfg.synth_workers), "--skip-existing"]
+                   "--workers", str(cfg.synth_workers)]
             log.info("rendering %d synthetic frames ahead into %s", cfg.synth_frames, self.root)
             self.proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=open(self.root / "synth.log", "ab"))
 
@@ -64,10 +64,13 @@ class SynthSource:
         return len(self.refs) >= self.expected or (self.proc is not None and self.proc.poll() is not None)
 
     def _complete(self) -> list:
-        try:
-            return [r for r in self.dataset.frames() if self.dataset.is_complete(r)]
-        except FileNotFoundError:
-            return []
+        if self.dataset is None:
+            try:
+                self.dataset = LafDataset(self.root, SYNTH_SPLIT)
+            except LafError:
+                return []
+        # write_frame writes the objects JSON last: its presence marks a complete frame
+        return [r for r in self.dataset.frames() if frame_paths(self.root, SYNTH_SPLIT, r)["objects"].exists()]
 
     def available(self) -> int:
         if len(self.refs) < self.expected:

@@ -174,6 +174,8 @@ class Service:
         pub.put(encode(msg))
         if streams.stream(stream).producer == self.name:
             self.frames_out += 1
+            if not self.inputs:  # a source's fps is its output rate
+                self._handled_at.append(time.monotonic())
 
     def drop(self, header: m.Header, reason: str) -> None:
         """Give up a frame, publishing why (nothing vanishes silently)."""

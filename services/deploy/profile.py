@@ -208,7 +208,9 @@ class Profile(_Section):
             from services.deploy import json5lite
 
             doc = json5lite.load(self.router.zenoh_config)
-        except (OSError, ValueError):
+        except OSError:
+            return True  # a missing file is reported on its own
+        except ValueError:
             return False
         tls = doc.get("transport", {}).get("link", {}).get("tls", {})
         return bool(tls.get("root_ca_certificate"))

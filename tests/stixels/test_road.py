@@ -44,7 +44,7 @@ class TestEstimate:
         d = flat_road(actual)
         add_box(d, 15.0, 200, 268, 1.5, actual)
         road = road_profile(noisy(d, seed=1), CAM)  # estimated with the calibrated camera
-        rows = rows_below(actual, margin=10)
+        rows = rows_below(actual, margin=20)  # near the horizon the fit extrapolates
         truth = road_disparity(rows, actual)
         assert np.abs(road_disparity(rows, CAM) - truth).min() > 1.0
         np.testing.assert_allclose(road[rows], truth, atol=0.35)
@@ -55,7 +55,8 @@ class TestEstimate:
         d[:, :150] = lifted[:, :150]
         d[:, 362:] = lifted[:, 362:]
         road = road_profile(d, CAM)
-        rows = rows_below(CAM)
+        # where the two surfaces lie more than a histogram bin apart (d > 6 px: 0.7 px) they separate
+        rows = np.nonzero(road_disparity(np.arange(CAM.height, dtype=float), CAM) > 6.0)[0]
         np.testing.assert_allclose(road[rows], road_disparity(rows, CAM), atol=0.2)
 
     def test_too_few_samples_fall_back_to_the_calibrated_road(self):
@@ -72,6 +73,7 @@ class TestEstimate:
         flat = road_disparity(v, CAM)
         z = 125.95 / np.maximum(flat, 1e-3)  # fx·B at 512 px
         crest = np.where(z > 20, flat * (1 - 0.004 * (z - 20)), flat)
+        crest = np.where(flat > 0, crest, 0.0)
         d = np.repeat(np.maximum(crest, 0)[:, None], CAM.width, 1).astype(np.float32)
         road = road_profile(d, CAM, cfg)
         rows = np.nonzero(crest > 1.0)[0]

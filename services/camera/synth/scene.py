@@ -270,7 +270,8 @@ def simple_scene(obstacles=(), markings=(), shadows=(), profile="flat", *, props
     road = RoadSpec(profile=prof)
     if lanes:
         road.lanes = default_lanes(road)
-    spec = SceneSpec(seed=seed, road=road)
+    # sun behind the camera: obstacle faces are lit and no wall shadow reaches the road
+    spec = SceneSpec(seed=seed, road=road, light=LightSpec(sun_elevation_rad=0.8, sun_azimuth_rad=2.6))
     spec.obstacles = [o if isinstance(o, ObstacleSpec) else ObstacleSpec(**o) for o in obstacles]
     spec.markings = [m if isinstance(m, MarkingSpec) else MarkingSpec(**m) for m in markings]
     spec.shadows = [s if isinstance(s, ShadowSpec) else ShadowSpec(**s) for s in shadows]

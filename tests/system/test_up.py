@@ -1,0 +1,82 @@
+"""`lostcargo up` as a real process: supervised services on a loopback hub, the gateway, clean stop.
+
+Runs with two real services (stereo and fusion) so it needs no camera source or model; the whole
+pipeline is exercised in test_pipeline.py.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+
+import pytest
+
+from services import registry
+from tests.conftest import wait_for
+from tests.system.up import start_up
+
+pytestmark = pytest.mark.integration
+
+NEEDED = ("stereo", "fusion")
+
+
+def _gone(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split()[2] == "Z"
+    except FileNotFoundError:
+        return True
+
+
+def test_supervised_restarts_config_persistence_and_clean_stop(procs, tmp_path):
+    missing = [n for n in NEEDED if n not in registry.available()]
+    if missing:
+        pytest.skip(f"node not in this build yet: {', '.join(missing)}")
+    up = start_up(procs, tmp_path / "state", "--only", "stereo", "--only", "fusion")
+    wait_for(lambda: all(up.status()["services"].get(s, {}).get("up") for s in (*NEEDED, "gateway", "supervisor",
+                                                                              "router")),
+             timeout=60, what="stereo, fusion, gateway, supervisor and router up")
+    log = procs.log("up")
+    assert "gateway: http://" in log and "API token (for writes): $LOSTCARGO_API_TOKEN" in log
+    assert " stereo | " in log and " fusion | " in log
+
+    # a config change is acknowledged by fusion and kept
+    r = up.patch("/config/fusion", {"p_thresh": 0.55})
+    assert r.status_code == 200, r.text
+    assert up.patch("/config/fusion", {"p_thresh": 0.6}, auth=False).status_code == 401
+
+    # kill -9 of a service: down within 2 s, restarted by the supervisor, counted in /status
+    (stereo,) = up.instances("stereo")
+    os.kill(stereo["pid"], signal.SIGKILL)
+    t0 = time.monotonic()
+    wait_for(lambda: not up.status()["services"]["stereo"]["up"], timeout=2.0, interval=0.05, what="stereo down")
+    assert time.monotonic() - t0 < 2.0
+    wait_for(lambda: up.status()["services"]["stereo"]["restarts"] == 1 and up.instances("stereo"),
+             timeout=60, what="stereo restarted")
+    assert up.instances("stereo")[0]["pid"] != stereo["pid"]
+
+    # kill -9 of the gateway: restarted, it serves the last accepted config from its store
+    (gw,) = up.instances("gateway")
+    os.kill(gw["pid"], signal.SIGKILL)
+    wait_for(lambda: _gone(gw["pid"]), timeout=5, what="gateway gone")
+
+    def gateway_back() -> bool:
+        try:
+            return up.get("/config/fusion").json()["config"]["p_thresh"] == 0.55
+        except Exception:  # noqa: BLE001 - connection refused until it is back
+            return False
+
+    wait_for(gateway_back, timeout=60, interval=0.3, what="restarted gateway with the stored config")
+    wait_for(lambda: up.status()["services"]["gateway"]["restarts"] == 1, timeout=10, what="gateway restart counted")
+    assert up.get("/config/fusion").json()["instances"]  # fusion reports to the new gateway too
+
+    # SIGTERM: every child stops, up exits 0
+    pids = [i["pid"] for i in up.status()["instances"] if i["up"]]
+    up.proc.send_signal(signal.SIGTERM)
+    assert up.proc.wait(timeout=30) == 0, procs.log("up")[-3000:]
+    assert all(_gone(p) for p in pids), pids

@@ -63,4 +63,8 @@ def run(args: argparse.Namespace) -> int:
     session = open_session(opts)
     service = node_cls(session, vehicle=opts.vehicle, instance=args.instance, config=config)
     log.info("%s/%s starting", args.name, service.instance)
-    return run_service(service)
+    try:
+        return run_service(service)
+    except (OSError, ValueError) as exc:  # a source or model that cannot be opened: say what, exit non-zero
+        log.error("%s cannot start: %s", args.name, exc)
+        return 1

@@ -76,7 +76,9 @@ def test_supervised_restarts_config_persistence_and_clean_stop(procs, tmp_path):
     assert up.get("/config/fusion").json()["instances"]  # fusion reports to the new gateway too
 
     # SIGTERM: every child stops, up exits 0
-    pids = [i["pid"] for i in up.status()["instances"] if i["up"]]
+    (sup,) = up.instances("supervisor")
+    pids = [c["pid"] for c in sup["extra"]["children"].values() if c["pid"]]
+    assert len(pids) == 4  # router, stereo, fusion, gateway
     up.proc.send_signal(signal.SIGTERM)
     assert up.proc.wait(timeout=30) == 0, procs.log("up")[-3000:]
     assert all(_gone(p) for p in pids), pids

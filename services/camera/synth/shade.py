@@ -13,7 +13,6 @@ import cv2
 import numpy as np
 
 from services.camera.synth import texture as tx
-from services.camera.synth.scene import MarkingSpec, ShadowSpec
 from services.camera.synth.world import BACKDROP, CURB, PRIM0, RAISED, ROAD, SKY, WALL, World
 
 

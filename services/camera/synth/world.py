@@ -11,7 +11,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from proto.messages import CameraModel
 from services.camera.synth import intersect as ix
 from services.camera.synth.scene import ObstacleSpec, PropSpec, SceneSpec, WallSpec
 from services.camera.synth.texture import value2

@@ -23,7 +23,8 @@ SECTIONS: dict[str, str] = {
     "fusion": "services.fusion.bench:bench_fusion",
     "stixels": "services.stixels.bench:bench_stixels",
     "pipeline": "services.up.bench:bench_pipeline",
-    "network": "services.bench.network:bench_network",
+    "network": "services.deploy.bench:bench_network",
+    "synth": "services.camera.bench:bench_synth",
 }
 
 

@@ -7,22 +7,19 @@ like in every other process, not here.
 from __future__ import annotations
 
 import ipaddress
-import os
 from functools import lru_cache
 from pathlib import Path
 
 from pydantic import Field, SecretStr, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from services.common.paths import state_dir
+
 
 
 def default_state_dir() -> Path:
-    """``$LOSTCARGO_STATE_DIR``, else ``$XDG_STATE_HOME/lostcargo``, else ``~/.local/state/lostcargo``."""
-    explicit = os.environ.get("LOSTCARGO_STATE_DIR")
-    if explicit:
-        return Path(explicit)
-    base = os.environ.get("XDG_STATE_HOME") or str(Path.home() / ".local" / "state")
-    return Path(base) / "lostcargo"
+    """The node's state dir (``$LOSTCARGO_STATE_DIR``, ``$XDG_STATE_HOME/lostcargo``, ``~/.local/state/lostcargo``)."""
+    return state_dir()
 
 
 class GatewaySettings(BaseSettings):

@@ -45,6 +45,8 @@ class StixelWorldConfig(BaseModel):
                                         description="disparity gap to the road tolerated at an object's foot, px")
     order_cost: float = Field(8.0, ge=0.0, le=1000.0,
                               description="segment above an object that is nearer than the object")
+    sky_below_horizon_cost: float = Field(
+        1.5, ge=0.0, le=100.0, description="per cell of sky where the road is expected (below its horizon)")
     order_tolerance_px: float = Field(1.0, ge=0.0, le=64.0, description="disparity overlap tolerated by ordering, px")
 
     # road profile (v-disparity)

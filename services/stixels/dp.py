@@ -104,7 +104,7 @@ def _params(cfg: StixelWorldConfig) -> tuple:
     return (cfg.disparity_sigma_px, cfg.road_sigma_rel, cfg.outlier_probability, cfg.max_disparity_px,
             cfg.p_invalid, cfg.p_invalid_sky, cfg.object_disparity_step_px, cfg.segment_cost,
             cfg.gravity_cost, cfg.below_ground_cost, cfg.gravity_tolerance_px, cfg.order_cost,
-            cfg.order_tolerance_px)
+            cfg.order_tolerance_px, cfg.sky_below_horizon_cost)
 
 
 def segment_columns(disparity: np.ndarray, camera: CameraModel, cfg: StixelWorldConfig | None = None,

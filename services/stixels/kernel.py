@@ -10,7 +10,9 @@ class ground (0), object (1) or sky (2) minimising
   mean of its valid cells; its cost comes from a per-band table of cumulative costs over a grid of
   ``f`` (linear interpolation between bins), so a segment costs O(1) and the band O(n²);
 * sky: each valid cell ~ outlier mixture around 0; invalid cells are likelier on the sky
-  (``p_invalid_sky``) than elsewhere (``p_invalid``), which is how an unmatched sky wins;
+  (``p_invalid_sky``) than elsewhere (``p_invalid``), which is how an unmatched sky wins; below
+  the road's horizon every sky cell pays ``sky_below_horizon_cost`` (a long run of unmatched road
+  is not sky);
 * priors: ground cannot follow ground, nothing follows the sky (it reaches the top), ground exists
   only below the road's horizon; gravity (an object on ground sits at the road's disparity:
   floating costs ``gravity_cost``, sinking ``below_ground_cost``); ordering (what is above an
@@ -42,7 +44,7 @@ def _mixture_cost(x, sigma, p_out, uniform):
 def _band(dcell, road, sem, use_sem, params, out_kb, out_kt, out_cls, out_f, out_sem, out_inl):
     """Segments one band; writes them bottom-up into the ``out_*`` rows and returns their count."""
     (sigma, road_rel, p_out, dmax, p_inv, p_inv_sky, step, seg_cost, grav_cost, below_cost,
-     grav_tol, order_cost, order_tol) = params
+     grav_tol, order_cost, order_tol, sky_low) = params
     n = dcell.shape[0]
     uniform = 1.0 / dmax
     c_inv = -math.log(p_inv)
@@ -76,6 +78,8 @@ def _band(dcell, road, sem, use_sem, params, out_kb, out_kt, out_cls, out_f, out
         else:
             gc[k + 1] = gc[k] + c_inv
             sc[k + 1] = sc[k] + c_inv_sky
+        if r > 0.0:
+            sc[k + 1] += sky_low  # sky where the road is expected: only if nothing else fits
         if use_sem:
             sf[k + 1] = sf[k] + sem[0, k]
             so[k + 1] = so[k] + sem[1, k]

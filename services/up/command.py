@@ -28,7 +28,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"gateway address (default {DEFAULT_HTTP})")
     parser.add_argument("--hub", default=HUB_ENDPOINT, metavar="ENDPOINT", help=f"hub router endpoint (default {HUB_ENDPOINT})")
     parser.add_argument("--vehicle", default=None, help="vehicle name in the key expressions (default ego)")
-    parser.add_argument("--state-dir", default=None, help="gateway state: config store and token (default ~/.local/state/lostcargo)")
+    parser.add_argument("--state-dir", default=None,
+                        help="state of this node for every process: config store, token, caches "
+                             "(default $LOSTCARGO_STATE_DIR or ~/.local/state/lostcargo)")
     parser.add_argument("--only", action="append", default=None, metavar="SERVICE",
                         help="start only these services, repeatable (default every service of this build)")
     parser.add_argument("--set", action="append", default=[], metavar="SERVICE.FIELD=JSON",
@@ -79,10 +81,12 @@ def service_sets(items: list[str], services: list[str]) -> dict[str, list[str]]:
 
 def build_children(args: argparse.Namespace, services: list[str], log_level: str) -> list[ChildSpec]:
     py = [sys.executable, "-m", "services.cli", "--log-level", log_level]
+    # --state-dir is the node's state for every child (the gateway's store, the camera's cache)
+    env = {"LOSTCARGO_STATE_DIR": str(args.state_dir)} if args.state_dir else {}
     vehicle = ["--vehicle", args.vehicle] if args.vehicle else []
     hub_host, hub_port = parse_endpoint(args.hub)
     children = [ChildSpec("router", [*py, "router", "--listen", args.hub],
-                          ready=lambda: port_open(hub_host, hub_port), ready_timeout_s=30.0)]
+                          ready=lambda: port_open(hub_host, hub_port), ready_timeout_s=30.0, env=env)]
     sets = service_sets(args.set, services)
     for name in services:
         argv = [*py, "service", name, "--connect", args.hub, *vehicle]
@@ -90,14 +94,14 @@ def build_children(args: argparse.Namespace, services: list[str], log_level: str
             argv += ["--source", args.source, "--loop"]
         for s in sets.get(name, []):
             argv += ["--set", s]
-        children.append(ChildSpec(name, argv))
+        children.append(ChildSpec(name, argv, env=env))
     if not args.no_gateway:
         argv = [*py, "gateway", "--connect", args.hub, "--http", args.http, *vehicle]
         if args.state_dir:
             argv += ["--state-dir", args.state_dir]
         for name in services:
             argv += ["--require", name]
-        children.append(ChildSpec("gateway", argv))
+        children.append(ChildSpec("gateway", argv, env=env))
     return children
 
 

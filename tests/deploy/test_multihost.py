@@ -51,3 +51,75 @@ def test_records_cross_three_nodes_and_a_lost_link_is_seen_and_healed(plain_flee
     watch.wait(lambda ev: len(data(ev, "dropped", "gpu2")) == 10, 20, "frames flow again after replug", mark)
     assert echo.poll() is None, "recovery must not need a restart"
     print(f"link loss seen after {lost_after:.2f}s, recovery after {back_after:.2f}s")
+
+
+# ---- mutual TLS and access control -------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def secure_fleet(request, tmp_path_factory):
+    """central (hub), sensor, gpu with fleet certificates and the shipped per-node ACL configs, plus an
+    intruder whose certificate (CN "sensor", impersonating it) comes from another CA."""
+    from services.deploy.certs import NodeSpec, make_fleet
+
+    lab, procs = make_lab(request, tmp_path_factory, ["central", "sensor", "gpu", "intruder"])
+    out = tmp_path_factory.mktemp("fleet")
+    certs = make_fleet(out / "ca", [NodeSpec.parse(f"central={lab['central'].address}"), NodeSpec.parse("sensor"),
+                                    NodeSpec.parse("gpu")])
+    foreign = make_fleet(out / "foreign", [NodeSpec.parse("sensor")], ca_name="someone else's CA")
+
+    def tls(node):
+        if node == "intruder":
+            return {"root_ca": foreign.ca_cert, "certificate": foreign.cert("sensor"), "private_key": foreign.key("sensor")}
+        return {"root_ca": certs.ca_cert, "certificate": certs.cert(node), "private_key": certs.key(node)}
+
+    from tests.deploy.fleet import ZENOH
+
+    def router_config(node):
+        return ZENOH / f"router-{'sensor' if node == 'intruder' else node}.json5"
+
+    profiles = star_profiles(lab, out, hub="central", services={}, scheme="tls", router_config=router_config, tls=tls)
+    for node, path in profiles.items():
+        start_profile(procs, lab, node, path)
+    watch = procs.watch(lab["central"], "camera.stereo", "dropped")
+    watch.wait(lambda ev: any(e["event"] == "ready" for e in ev), 30, "the watcher on central")
+    echo = procs.start(lab["gpu"], "echo", "-m", "tests.common.echo_service", *CLIENT_BUS)
+    watch.wait(lambda ev: alive(ev, "echo"), 30, "echo on gpu alive at central over TLS")
+    return lab, procs, watch, echo
+
+
+def _probe(procs, node, name, *args):
+    return procs.run(node, name, "-m", "tests.deploy.probe", "--source", name, *args, *CLIENT_BUS)
+
+
+def test_fleet_certificates_exchange_frames_and_a_foreign_certificate_cannot_join(secure_fleet):
+    lab, procs, watch, _ = secure_fleet
+    mark = watch.mark()
+    _probe(procs, lab["intruder"], "intruder", "--frames", "10", "--hold", "1.5")
+    _probe(procs, lab["sensor"], "sensor", "--frames", "10", "--hold", "1.5")
+    # sensor -> hub (TLS), hub -> gpu echo (TLS), gpu -> hub: the frames crossed both TLS links
+    watch.wait(lambda ev: len(data(ev, "camera.stereo", "sensor")) == 10
+               and len(data(ev, "dropped", "sensor")) == 10, 20, "sensor frames and their echo", mark)
+    assert alive(watch.since(mark), "probe", "put", instance="sensor")
+    seen = watch.since(mark)
+    assert not data(seen, "camera.stereo", "intruder") and not data(seen, "dropped", "intruder")
+    assert not alive(seen, "probe", "put", instance="intruder"), "the foreign node's token reached the fleet"
+
+
+def test_acl_config_only_from_the_gateway_node_and_camera_frames_only_from_the_camera_node(secure_fleet):
+    lab, procs, watch, echo = secure_fleet
+    # config updates: the hub refuses them from the sensor's link, gpu's router from its own processes
+    (from_sensor,) = _probe(procs, lab["sensor"], "sensor-cfg", "--query-config", "echo", "--gain", "4")
+    (from_gpu,) = _probe(procs, lab["gpu"], "gpu-cfg", "--query-config", "echo", "--gain", "5")
+    assert from_sensor["acks"] == [] and from_gpu["acks"] == []
+    (from_central,) = _probe(procs, lab["central"], "central-cfg", "--query-config", "echo", "--gain", "3")
+    assert from_central["acks"] == [{"accepted": True, "gain": 3.0}], "the gateway node's update must pass"
+
+    mark = watch.mark()
+    _probe(procs, lab["gpu"], "gpu-cam", "--frames", "10")
+    _probe(procs, lab["central"], "central-cam", "--frames", "10")
+    _probe(procs, lab["sensor"], "sensor-cam", "--frames", "10")
+    watch.wait(lambda ev: len(data(ev, "dropped", "sensor-cam")) == 10, 20, "the camera node's frames", mark)
+    seen = watch.since(mark)
+    for source in ("gpu-cam", "central-cam"):
+        assert not data(seen, "camera.stereo", source), f"camera frames from {source} were delivered"
+        assert not data(seen, "dropped", source), f"camera frames from {source} reached the gpu echo"
+    assert echo.poll() is None

@@ -46,6 +46,8 @@ def seg_cost(cls: int, kb: int, kt: int, cells, road, sem) -> float:
             total += mix(d - f, CFG.disparity_sigma_px)
         else:
             total += mix(d, CFG.disparity_sigma_px)
+    if cls == 2:  # sky where a road is expected
+        total += CFG.sky_below_horizon_cost * float((road[kb: kt + 1] > 0).sum())
     if sem is not None:
         s = sem[:, kb: kt + 1].sum(axis=1)
         total += {0: min(s[0], s[2]), 1: min(s[1], s[2]), 2: s[2]}[cls]

@@ -1,0 +1,1 @@
+"""Distributed deployment: node profiles, zenoh access control, certificates, systemd units, network lab and bench."""

@@ -61,7 +61,7 @@ def router_acl(fleet: list[Profile], node: str, hub: str | None = None) -> dict:
     producers = _producers(fleet)
     local = f"{node}-local"
     subjects = [{"id": local, "interfaces": ["lo"], "link_protocols": ["tcp"]}]
-    remote = [n for n in names if n != node] if node == hub else [hub]
+    remote = sorted(n for n in names if n != node) if node == hub else [hub]
     subjects += [{"id": n, "cert_common_names": [n], "link_protocols": ["tls"]} for n in remote]
     # who may originate what: the local node always, the remote links only at the hub
     checked = {local: node, **({n: n for n in remote} if node == hub else {})}

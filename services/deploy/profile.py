@@ -46,7 +46,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, field_validator, model_validator
 
 from proto.streams import DEFAULT_VEHICLE
 from services.registry import PROCESSES
@@ -156,7 +156,7 @@ class Profile(_Section):
     tls: TlsSection | None = None
     gateway: GatewaySection | None = None
     service: dict[str, ServiceSection] = Field(default_factory=dict, description="[service.NAME] tables")
-    source: Path | None = Field(None, exclude=True, description="the file it was read from")
+    _source: Path | None = PrivateAttr(None)  # the file it was read from
 
     @field_validator("node", "vehicle")
     @classmethod
@@ -216,6 +216,10 @@ class Profile(_Section):
         return bool(tls.get("root_ca_certificate"))
 
     @property
+    def source(self) -> Path | None:
+        return self._source
+
+    @property
     def data_services(self) -> list[str]:
         """The services of the registry this node runs (not router / gateway), in profile order."""
         return [s for s in self.services if s in PROCESSES]
@@ -256,7 +260,7 @@ def parse_profile(doc: dict, base: Path, source: Path | None = None, check_files
         profile = Profile.model_validate(doc)
     except ValidationError as exc:
         raise ProfileError(f"{source or 'profile'}: {_error_text(exc)}") from None
-    profile.source = source
+    profile._source = source
     for path in _missing_files(profile) if check_files else []:
         raise ProfileError(f"{source or 'profile'}: {path[0]} names {path[1]}, which does not exist")
     return profile

@@ -85,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
     available = list(METHODS) + list(pipe.extra)
     methods = parse_methods(args.methods, available)
 
-    evaluation = Evaluation(methods)
+    evaluation = Evaluation(methods, fusion_prior=fusion.p_prior, fusion_thresh=fusion.p_thresh)
     frames = (dataset.load(ref) for ref in refs)
     with tqdm(total=len(refs), desc="eval", unit="frame", disable=args.no_progress, file=sys.stderr) as bar:
         run_frames(frames, make_detector(pipe), evaluation, progress=bar)

@@ -20,6 +20,7 @@ from services.eval.pixel import PixelTally
 from services.eval.tally import GtObject, MethodTally, ThresholdSweep
 
 SWEEP_THRESHOLDS = tuple(round(t, 2) for t in np.arange(0.0, 1.0001, 0.05))
+SWEEP_PRIORS = (0.001, 0.01, 0.05, 0.1, 0.2, 0.3, 0.5, 0.7, 0.9)
 
 # name -> (row label of Table I, geometric, semantic); in the paper's row order
 METHOD_INFO = {
@@ -61,8 +62,12 @@ def gt_objects(frame) -> list[GtObject]:
 
 class Evaluation:
     def __init__(self, methods: Iterable[str], metric: MetricConfig = MetricConfig(),
-                 thresholds=SWEEP_THRESHOLDS) -> None:
+                 thresholds=SWEEP_THRESHOLDS, fusion_prior: float = 0.5, fusion_thresh: float = 0.7) -> None:
+        """``fusion_prior`` / ``fusion_thresh``: p_UOpr the candidates' confidences were computed
+        with and the working threshold (for the sweep over the prior)."""
         self.methods = list(methods)
+        self.fusion_prior = fusion_prior
+        self.fusion_thresh = fusion_thresh
         self.metric = metric
         self.thresholds = tuple(thresholds)
         self.tallies = {m: MethodTally() for m in self.methods}
@@ -99,6 +104,8 @@ class Evaluation:
         }
         if self.sweep.frames:
             out["threshold_sweep"] = {"method": "fusion-prob", "curve": self.sweep.curve(self.thresholds)}
+            out["prior_sweep"] = {"method": "fusion-prob", "p_thresh": self.fusion_thresh,
+                                  "curve": self.sweep.prior_curve(SWEEP_PRIORS, self.fusion_thresh, self.fusion_prior)}
         if self.pixel.pos.sum() or self.pixel.neg.sum():
             out["pixel"] = {"score": "uon p(obstacle)", "pixels": "free space ∪ obstacle", **self.pixel.summary()}
         if self.timings:
@@ -173,8 +180,13 @@ def write_plots(metrics: dict, out: Path) -> list[Path]:
         curve = sweep["curve"]
         fp = [c["fp_per_frame"] for c in curve]
         dr = [c["detection_rate"] for c in curve]
-        img = line_chart([Series("fusion-prob", fp, dr, markers=True)], "false positives per frame",
-                         "detection rate", title="Fig. 6: Fusion-Prob over p_thresh (0 ... 1)",
+        prior = metrics.get("prior_sweep", {}).get("curve", [])
+        series = [Series("fusion-prob", fp, dr, markers=True)]
+        if prior:
+            series.append(Series("p_UOpr sweep", [c["fp_per_frame"] for c in prior],
+                                 [c["detection_rate"] for c in prior], dashed=True, color=(40, 40, 40)))
+        img = line_chart(series, "false positives per frame",
+                         "detection rate", title="Fig. 6: Fusion-Prob over p_thresh (0 ... 1) and p_UOpr",
                          x_range=(0, max(max(fp) * 1.05, 0.1)), y_range=(0, 1), size=(860, 520))
         paths.append(out / "fig6_detection_rate_vs_fp.png")
         save(img, paths[-1])

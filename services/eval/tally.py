@@ -122,6 +122,22 @@ class ThresholdSweep:
             self._obj_best.append(float(conf[sel].max()) if sel.any() else -np.inf)
         self._fp_conf.append(conf[match.fp])
 
+    def prior_curve(self, priors, p_thresh: float, base_prior: float) -> list[dict]:
+        """The same figures over the obstacle prior p_UOpr at a fixed ``p_thresh`` (paper Fig. 6).
+
+        Eqs. 1-2 add logit(p_UOpr) to the log-odds of the cues, so confidences recorded under
+        ``base_prior`` reach ``p_thresh`` under prior π exactly when they reach
+        ``σ(logit(p_thresh) - logit(π) + logit(base_prior))``.
+        """
+        logit = lambda p: np.log(p / (1.0 - p))  # noqa: E731
+        out = []
+        for prior in priors:
+            t = 1.0 / (1.0 + np.exp(-(logit(p_thresh) - logit(prior) + logit(base_prior))))
+            row = self.curve([t])[0]
+            row.pop("p_thresh")
+            out.append({"p_prior": float(prior), **row})
+        return out
+
     def curve(self, thresholds) -> list[dict]:
         best = np.asarray(self._obj_best, np.float64)
         out = []

@@ -29,11 +29,21 @@ class FphtConfig(BaseModel):
                                  description="right image pre-shifted by 1/phases px steps (resampling precision)")
     slant_scale: float = Field(1.0, ge=0.0, le=3.0,
                                description="free-space slant = slant_scale · B/H (1 = the flat road's)")
+    presmooth_sigma_px: float = Field(1.0, ge=0, le=4, description="Gaussian blur of both images before matching, px")
+    second_stage: bool = Field(True, description="run the 1/4 px second stage on candidate patches")
     refine_margin: float | None = Field(
-        20.0, ge=0, le=1e6,
+        4.0, ge=0, le=1e6,
         description="patches whose first (1 px) stage gives T > gamma - refine_margin get the 1/4 px second "
                     "stage; None = every tested patch")
     fine_step_px: float = Field(0.25, gt=0, le=1, description="sample spacing of the second stage, px")
+    fine_half_steps: int = Field(1, ge=1, le=8, description="the second stage samples α ± this many steps")
+    free_inclination_max_deg: float = Field(
+        6.0, ge=0, le=30,
+        description="free space may be a road plane inclined by up to ± this against the camera's road "
+                    "(crests, sags, pitching); tried in the second stage")
+    free_inclination_samples: int = Field(3, ge=1, le=9, description="inclinations tried, evenly spaced")
+    max_fit_ratio: float = Field(2.0, gt=0, le=1e6,
+                                 description="obstacle points need SSD_o / (n·σ_r²) at most this (the plane fits)")
     gamma: float = Field(8.0, ge=-1000.0, le=10000.0,
                          description="decision threshold on T = (SSD_f - SSD_o)/σ_r²; obstacle where T > gamma")
     noise_sigma: float | None = Field(None, gt=0, le=64,
@@ -53,6 +63,9 @@ class FphtConfig(BaseModel):
                                                         "disparities differ by at most this + rel · d")
     cluster_disparity_tol_rel: float = Field(0.1, ge=0, le=1)
     min_cluster_points: int = Field(2, ge=1, le=1000, description="smaller clusters are discarded")
+    fit_to_sgm: bool = Field(True, description="shrink each stixel to the SGM pixels at its disparity "
+                                               "(where there are at least fit_min_share of them)")
+    fit_min_share: float = Field(0.2, ge=0, le=1)
     stixel_width_px: int = Field(8, ge=1, le=128, description="column band of one stixel, px")
     min_disparity_px: float = Field(1.0, ge=0, le=512, description="obstacle points nearer the horizon are ignored")
 

@@ -37,11 +37,41 @@ def initial_disparity(disparity: np.ndarray, grid: Grid, camera: CameraModel, mi
     return np.where(ok, dsum / np.maximum(n, 1), road).astype(np.float32)
 
 
+def inclined_slants(camera: CameraModel, max_inclination_rad: float, samples: int):
+    """Free-space slants for road planes inclined by up to ±max_inclination_rad, per patch depth.
+
+    A road plane that rises by angle φ from a point at depth Z = fx·B/α passes H + Z·tan φ
+    below the camera, so its disparity slant is Δd·H / (H + Z·tan φ) (Δd: the flat road's).
+    Far away a gentle grade therefore changes the slant a lot: a sag flattens it towards the
+    fronto-parallel obstacle, a crest steepens it. Returns a function α (N,) → list of slants.
+    """
+    flat = road_slant(camera)
+    fb = camera.fx * camera.baseline_m
+    h = camera.height_m
+    phis = np.linspace(-max_inclination_rad, max_inclination_rad, samples) if samples > 1 else np.zeros(1)
+
+    def slants(alpha: np.ndarray) -> list[np.ndarray]:
+        z = fb / np.maximum(alpha, 0.25)
+        out = []
+        for phi in phis:
+            denom = np.maximum(h + z * np.tan(phi), 0.25 * h)  # steeper than 4× flat: the road is out of view
+            out.append((flat * h / denom).astype(np.float32))
+        return out
+
+    return slants
+
+
 def prepare_images(left: np.ndarray, right: np.ndarray, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
     """Input pair (any size, RGB or grey, 8/16 bit) → float32 grey pair of ``shape`` (h, w)."""
     gl, gr = pair_to_grey(left, right)
     h, w = shape
     return (resize_to(gl, w, h).astype(np.float32), resize_to(gr, w, h).astype(np.float32))
+
+
+def _refine_above(cfg: FphtConfig) -> float | None:
+    if not cfg.second_stage:
+        return float("inf")
+    return None if cfg.refine_margin is None else cfg.gamma - cfg.refine_margin
 
 
 def test_patches(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, camera: CameraModel,
@@ -54,18 +84,49 @@ def test_patches(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, cam
     stats = patch_statistics(left, right, grid, alpha0, cfg.slant_scale * road_slant(camera),
                              radius=cfg.sweep_radius_px, radius_free=cfg.sweep_radius_free_px, sigma=cfg.noise_sigma, sigma_min=cfg.noise_sigma_min,
                              min_texture_snr=cfg.min_texture_snr, interpolation=cfg.interpolation, phases=cfg.subpixel_phases,
-                             model_sigma_px=cfg.model_sigma_px, fine_step=cfg.fine_step_px,
-                             refine_above=None if cfg.refine_margin is None else cfg.gamma - cfg.refine_margin)
+                             model_sigma_px=cfg.model_sigma_px, fine_step=cfg.fine_step_px, fine_half=cfg.fine_half_steps,
+                             refine_above=_refine_above(cfg), presmooth_sigma=cfg.presmooth_sigma_px,
+                             free_slants=inclined_slants(camera, np.deg2rad(cfg.free_inclination_max_deg),
+                                                         cfg.free_inclination_samples))
     return grid, stats
 
 
 def obstacle_points(stats: PatchStats, cfg: FphtConfig) -> np.ndarray:
-    """(Gi, Gj) bool: tested patches whose statistic exceeds γ with a plausible disparity."""
-    return stats.valid & (stats.t > cfg.gamma) & (stats.alpha_o >= cfg.min_disparity_px)
+    """(Gi, Gj) bool: tested patches whose statistic exceeds γ with a plausible disparity.
+
+    The obstacle plane must also explain the patch (SSD_o per pixel at most max_fit_ratio · σ_r²):
+    where neither plane fits (occlusion edges, things visible to one camera only) the ratio of
+    two bad fits decides nothing.
+    """
+    fit_o = stats.ssd_o / (stats.sigma_r2 * stats.energy.dtype.type(cfg.patch_size_px ** 2))
+    return stats.valid & (stats.t > cfg.gamma) & (stats.alpha_o >= cfg.min_disparity_px) & (fit_o <= cfg.max_fit_ratio)
+
+
+def fit_to_disparity(u: np.ndarray, width: np.ndarray, v_top: np.ndarray, v_bot: np.ndarray, disp: np.ndarray,
+                     disparity: np.ndarray, tol_px: float, tol_rel: float, min_share: float):
+    """Shrink each stixel rectangle to the pixels whose SGM disparity agrees with the stixel's.
+
+    A patch that straddles a vertical surface and the road in front of or beside it reports its
+    point at the patch centre, which may lie on the road; the SGM pixels at the obstacle's own
+    disparity say where the surface is. A stixel with fewer than ``min_share`` agreeing pixels
+    (an obstacle SGM smoothed away) keeps its rectangle. All arrays (n,); returns new copies.
+    """
+    u, width, v_top, v_bot = (np.array(a, copy=True) for a in (u, width, v_top, v_bot))
+    for i in range(len(u)):
+        win = disparity[v_top[i]:v_bot[i] + 1, u[i]:u[i] + width[i]]
+        agree = np.abs(win - disp[i]) <= tol_px + tol_rel * disp[i]
+        if agree.sum() < max(min_share * win.size, 1):
+            continue
+        rows = np.flatnonzero(agree.any(axis=1))
+        cols = np.flatnonzero(agree.any(axis=0))
+        v_top[i], v_bot[i] = v_top[i] + rows[0], v_top[i] + rows[-1]
+        u[i], width[i] = u[i] + cols[0], cols[-1] - cols[0] + 1
+    return u, width, v_top, v_bot
 
 
 def stixels_from_points(points: np.ndarray, stats: PatchStats, grid: Grid, camera: CameraModel,
-                        cfg: FphtConfig, shape: tuple[int, int]) -> dict[str, np.ndarray]:
+                        cfg: FphtConfig, shape: tuple[int, int],
+                        disparity: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """Cluster obstacle points and cut the clusters into stixel columns (processing resolution).
 
     A point stands for the stride-sized cell around its patch centre, so a stixel spans from
@@ -105,6 +166,10 @@ def stixels_from_points(points: np.ndarray, stats: PatchStats, grid: Grid, camer
     v_bot_i = np.clip(np.ceil(v_bot) - 1, 0, h - 1).astype(np.int32)
     v_bot_i = np.maximum(v_bot_i, v_top_i)
     width = np.minimum(cfg.stixel_width_px, w - u)
+    if disparity is not None and cfg.fit_to_sgm:
+        u, width, v_top_i, v_bot_i = fit_to_disparity(u, width, v_top_i, v_bot_i, disp, disparity,
+                                                      cfg.cluster_disparity_tol_px, cfg.cluster_disparity_tol_rel,
+                                                      cfg.fit_min_share)
     rows = v_bot_i - v_top_i + 1
     with np.errstate(over="ignore"):
         confidence = 1.0 / (1.0 + np.exp(np.clip(llr, -50, 50)))  # paper eq. 4
@@ -143,4 +208,4 @@ def detect(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, camera: C
     if len(grid.v_s) == 0 or len(grid.u_s) == 0:
         return make_columns(0)
     points = obstacle_points(stats, cfg)
-    return stixels_from_points(points, stats, grid, camera, cfg, disparity.shape)
+    return stixels_from_points(points, stats, grid, camera, cfg, disparity.shape, disparity)

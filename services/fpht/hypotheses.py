@@ -184,6 +184,9 @@ def correlations(lc: np.ndarray, strips: np.ndarray, energy: np.ndarray | None =
     """
     P = lc.shape[1]
     nwin = strips.shape[3] - P + 1
+    # centre each strip first: float32 sums of raw grey values would cancel in ‖W_c‖² and in
+    # 1 − ρ (that is where an offset of the right image would leak into the statistic)
+    strips = strips - (np.einsum("apbm->ab", strips) / float(P * strips.shape[3]))[:, None, :, None]
     cross = np.stack([np.einsum("apbq,apbq->ab", lc, strips[..., k:k + P]) for k in range(nwin)], axis=-1)
     col_sum = np.einsum("apbm->abm", strips)  # (Gi, Gj, P + 2K)
     col_sq = np.einsum("apbm,apbm->abm", strips, strips)
@@ -222,7 +225,7 @@ def refine_minimum(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray
 
 
 def fine_search(stack: PhaseStack, lc: np.ndarray, energy: np.ndarray, v_s: np.ndarray, u_s: np.ndarray,
-                alpha: np.ndarray, slant: float, step: float = 0.25, half: int = 2) -> tuple[np.ndarray, np.ndarray]:
+                alpha: np.ndarray, slant, step: float = 0.25, half: int = 2) -> tuple[np.ndarray, np.ndarray]:
     """Second, sub-pixel stage of one hypothesis for a list of patches.
 
     The 1-px sweep leaves the minimum up to half a pixel off, and near a sharp valley its
@@ -232,6 +235,7 @@ def fine_search(stack: PhaseStack, lc: np.ndarray, energy: np.ndarray, v_s: np.n
     Args:
         lc: (N, P, P) zero-mean left patches; energy: (N,) their ‖lc‖².
         v_s, u_s: (N,) top-left corners; alpha: (N,) first estimates, px.
+        slant: the hypothesis' Δd, a number or (N,) per patch.
     Returns:
         (N,) refined α (px) and (N,) minimum SSD (grey levels²).
     """
@@ -244,13 +248,14 @@ def fine_search(stack: PhaseStack, lc: np.ndarray, energy: np.ndarray, v_s: np.n
     norm_l = np.sqrt(energy)
     n = float(P * P)
     costs = []
+    slant = np.broadcast_to(np.asarray(slant, np.float32), alpha.shape)
     for j in range(-half, half + 1):
-        x_start = u_s[:, None] - (alpha + j * step)[:, None] - slant * (p - c)[None, :]
+        x_start = u_s[:, None] - (alpha + j * step)[:, None] - slant[:, None] * (p - c)[None, :]
         win = stack.runs(rows, x_start, P)  # (N, P, P)
+        win = win - (np.einsum("npq->n", win) / n)[:, None, None]  # centred (see correlations)
         cross = np.einsum("npq,npq->n", lc, win)
-        s1 = np.einsum("npq->n", win)
         s2 = np.einsum("npq,npq->n", win, win)
-        denom = norm_l * np.sqrt(np.maximum(s2 - s1 * s1 / n, 0.0))
+        denom = norm_l * np.sqrt(np.maximum(s2, 0.0))
         rho = np.where(denom > 1e-6, cross / np.maximum(denom, 1e-12), 0.0)
         costs.append(2.0 * energy * (1.0 - np.clip(rho, -1.0, 1.0)))
     pos, vmin, _ = refine_minimum(np.stack(costs, axis=-1))
@@ -281,7 +286,7 @@ def patch_statistics(left: np.ndarray, right: np.ndarray, grid: Grid, alpha0: np
                      *, radius: int = 2, radius_free: int | None = None, sigma: float | None = None, sigma_min: float = 1.0,
                      min_texture_snr: float = 1.0, interpolation: str = "cubic",
                      phases: int = 8, model_sigma_px: float = 0.0, refine_above: float | None = None,
-                     fine_step: float = 0.25) -> PatchStats:
+                     fine_step: float = 0.25, fine_half: int = 2, free_slants=None, presmooth_sigma: float = 0.0) -> PatchStats:
     """Both hypotheses and the GLRT statistic for every patch of ``grid``.
 
     Args:
@@ -297,7 +302,14 @@ def patch_statistics(left: np.ndarray, right: np.ndarray, grid: Grid, alpha0: np
             model_sigma_px² · mean(∂L/∂u)² to the per-pixel residual variance of a patch.
         refine_above: patches whose first-stage T exceeds this get the sub-pixel second stage
             (:func:`fine_search`) for both hypotheses; None refines every tested patch.
-        fine_step: sample spacing of the second stage, px.
+        fine_step, fine_half: the second stage samples α ± fine_half·fine_step around the first.
+        presmooth_sigma: Gaussian blur (px) of both images before matching. It widens the cost
+            valleys so the 1 px sweep and its parabola find the minimum; σ is still estimated on
+            the raw left image, which (residuals being correlated over the blur's area) keeps
+            T = ΔSSD / (2σ²) on the scale of the unblurred white-noise likelihood ratio.
+        free_slants: callable (N,) α_f → list of (N,) slants that H_f may take in the second stage
+            (local road inclinations, see :func:`services.fpht.detector.inclined_slants`); the
+            best fit counts. None: only ``slant``.
     """
     if left.shape != right.shape or left.ndim != 2:
         raise ValueError(f"left {left.shape} and right {right.shape} must be equal (h, w) images")
@@ -308,6 +320,11 @@ def patch_statistics(left: np.ndarray, right: np.ndarray, grid: Grid, alpha0: np
     if sigma is None:
         sigma = estimate_noise_sigma(left[max(int(grid.v_s.min(initial=0)), 0):])
     sigma = max(float(sigma), sigma_min)
+    if presmooth_sigma > 0:
+        top = int(grid.v_s.min(initial=0))
+        left, right = left.copy(), right.copy()
+        for img in (left, right):
+            img[top:] = cv2.GaussianBlur(img[top:], (0, 0), presmooth_sigma, borderType=cv2.BORDER_REPLICATE)
     P = grid.size
     lp = left_patches(left, grid)
     mean = np.einsum("apbq->ab", lp) / float(P * P)
@@ -338,11 +355,21 @@ def patch_statistics(left: np.ndarray, right: np.ndarray, grid: Grid, alpha0: np
     ii, jj = np.nonzero(sel)
     if len(ii):
         lc_sel = lc[ii, :, jj, :]  # (N, P, P)
-        for name, s in (("f", slant), ("o", 0.0)):
-            a, v = fine_search(stack, lc_sel, energy[ii, jj], grid.v_s[ii], grid.u_s[jj], alpha[name][ii, jj],
-                               s, step=fine_step)
-            alpha[name][ii, jj] = a
-            ssd[name][ii, jj] = v
+        e_sel, v_sel, u_sel = energy[ii, jj], grid.v_s[ii], grid.u_s[jj]
+        a_o, v_o = fine_search(stack, lc_sel, e_sel, v_sel, u_sel, alpha["o"][ii, jj], 0.0, step=fine_step,
+                               half=fine_half)
+        a_f0 = alpha["f"][ii, jj]
+        slants = [np.full(len(ii), slant, np.float32)] if free_slants is None else free_slants(a_f0)
+        best_a, best_v = None, None
+        for sl in slants:  # H_f is the best of its admissible orientations
+            a_f, v_f = fine_search(stack, lc_sel, e_sel, v_sel, u_sel, a_f0, sl, step=fine_step, half=fine_half)
+            if best_v is None:
+                best_a, best_v = a_f, v_f
+            else:
+                better = v_f < best_v
+                best_a, best_v = np.where(better, a_f, best_a), np.where(better, v_f, best_v)
+        alpha["o"][ii, jj], ssd["o"][ii, jj] = a_o, v_o
+        alpha["f"][ii, jj], ssd["f"][ii, jj] = best_a, best_v
         t = (ssd["f"] - ssd["o"]) / sigma_r2
     t = np.where(valid, t, 0.0).astype(np.float32)
     return PatchStats(t=t, ssd_f=ssd["f"], ssd_o=ssd["o"], alpha_f=alpha["f"].astype(np.float32),

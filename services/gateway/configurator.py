@@ -134,14 +134,35 @@ class ConfigManager:
 
     # ---- reads ---------------------------------------------------------------------------------
     def current(self, service: str) -> dict[str, Any]:
-        """The service's config as the gateway knows it: the last accepted one, else its defaults."""
+        """The service's config: the last accepted one, else what a running instance runs (it may have
+        been started with flags), else the model's defaults."""
         model = self.model(service)
         rec = self.store.latest(service)
         if rec is not None:
             return {"service": service, "revision": rec.revision, "config": rec.config, "source": "stored",
                     "stamp_ns": rec.stamp_ns}
+        running = self._running(service)
+        if running is not None:
+            return {"service": service, "revision": running.revision, "config": running.config,
+                    "source": f"running:{running.instance}", "stamp_ns": None}
         return {"service": service, "revision": 0, "config": model().model_dump(mode="json"), "source": "default",
                 "stamp_ns": None}
+
+    def _running(self, service: str) -> m.ConfigAck | None:
+        """The config one live instance reports (a query without payload), if any answers soon."""
+        if not self.observer.alive_instances(service):
+            return None
+        key = streams.key(self.vehicle, "config", service=service)
+        replies = self.session.get(key, target=zenoh.QueryTarget.ALL, consolidation=zenoh.ConsolidationMode.NONE,
+                                   timeout=min(1.0, self.ack_timeout_s))
+        acks = []
+        for reply in replies:
+            if reply.ok is not None:
+                try:
+                    acks.append(decode(reply.ok.payload.to_bytes(), m.ConfigAck))
+                except ProtoError:
+                    continue
+        return min(acks, key=lambda a: a.instance) if acks else None
 
     def schema(self, service: str) -> dict[str, Any]:
         return self.model(service).model_json_schema()

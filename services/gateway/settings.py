@@ -36,6 +36,7 @@ class GatewaySettings(BaseSettings):
     extra_services: dict[str, str] = Field(
         default_factory=dict, description="more configurable services, name -> 'module:Class' of a Service")
     status_stale_s: float = Field(3.0, gt=0.0, description="a status older than this marks its instance down")
+    frames_stale_s: float = Field(3.0, gt=0.0, description="/readyz wants a fused frame at most this old")
     forget_down_s: float = Field(60.0, gt=0.0, description="instances down this long leave /status")
     frame_buffer: int = Field(8, ge=1, le=64, description="camera frames kept for the live view")
 

@@ -21,8 +21,12 @@ class StereoConfig(BaseModel):
         description="number of disparities searched, px (multiple of 16); 64 covers the road down to "
                     "the bottom row and obstacles from 5 m at 1024 px for the Lost and Found rig")
     block_size: int = Field(5, ge=1, le=15, description="matching block side, px (odd)")
-    p1: int = Field(200, ge=0, description="SGM penalty for a disparity change of 1 px (8·block²)")
-    p2: int = Field(800, ge=1, description="SGM penalty for larger disparity changes (32·block²); > p1")
+    # Larger than OpenCV's usual 8·block² / 32·block²: on the strongly slanted road the 3-way
+    # mode's one-sided vertical path otherwise drags disparities towards the rows above
+    # (measured on renders: road median error 0.93 → 0.47 px, bias −0.44 → −0.09 px, while
+    # obstacle pixels stay at 0.3 px median error).
+    p1: int = Field(600, ge=0, description="SGM penalty for a disparity change of 1 px (24·block²)")
+    p2: int = Field(1200, ge=1, description="SGM penalty for larger disparity changes (48·block²); > p1")
     pre_filter_cap: int = Field(63, ge=1, le=63, description="clip of the x-derivative prefilter")
     uniqueness_ratio: int = Field(10, ge=0, le=100, description="best cost must beat the second by this %")
     disp12_max_diff: int = Field(1, ge=-1, le=64,

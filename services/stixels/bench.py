@@ -8,8 +8,9 @@ not depend on a trained network. Without the renderer the frames are synthetic d
 flat road with boxes, noise, outliers and holes); ``frames_source`` says which.
 
 Figures (medians over ``repeat`` runs on every frame, after one warm-up run that also loads the
-compiled kernels): ``stixels_ms``, ``semantic_stixels_ms`` (whole :func:`stixel_world` call: road
-fit, cells, DP, stixels), ``road_ms`` (the road profile alone).
+compiled kernels): ``stixels_ms``, ``semantic_stixels_ms`` (wall time of the whole
+:func:`stixel_world` call: road fit, cells, DP, stixels), ``road_ms`` (the road profile alone), and
+``*_cpu_ms`` (process CPU time over all numba threads: the cost when the cores are shared).
 """
 
 from __future__ import annotations
@@ -71,13 +72,15 @@ def _synthetic_frames(n: int = 3):
     return frames, "synthetic disparities (renderer unavailable)"
 
 
-def _median_ms(fn, repeat: int) -> tuple[float, list[float]]:
-    times = []
+def _times_ms(fn, repeat: int) -> tuple[list[float], list[float]]:
+    """Wall and process CPU time (all threads) of ``repeat`` calls, ms."""
+    wall, cpu = [], []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
-        times.append((time.perf_counter() - t0) * 1e3)
-    return float(np.median(times)), times
+        wall.append((time.perf_counter() - t0) * 1e3)
+        cpu.append((time.process_time() - c0) * 1e3)
+    return wall, cpu
 
 
 def bench_stixels(repeat: int = 10, cfg: StixelWorldConfig | None = None) -> dict:
@@ -92,20 +95,30 @@ def bench_stixels(repeat: int = 10, cfg: StixelWorldConfig | None = None) -> dic
     stixel_world(frames[0][0], frames[0][1], cfg, frames[0][2])  # loads / compiles the kernels
     stixel_world(frames[0][0], frames[0][1], cfg)
     first_s = time.perf_counter() - t0
-    plain, sem, road = [], [], []
+    plain, sem, road = ([], []), ([], []), ([], [])
     n_plain, n_sem = [], []
     for disp, cam, probs in frames:
-        plain += _median_ms(lambda: stixel_world(disp, cam, cfg), repeat)[1]
-        sem += _median_ms(lambda: stixel_world(disp, cam, cfg, probs), repeat)[1]
-        road += _median_ms(lambda: estimate_road(disp, cam, cfg), repeat)[1]
+        for acc, fn in ((plain, lambda: stixel_world(disp, cam, cfg)),
+                        (sem, lambda: stixel_world(disp, cam, cfg, probs)),
+                        (road, lambda: estimate_road(disp, cam, cfg))):
+            wall, cpu = _times_ms(fn, repeat)
+            acc[0].extend(wall)
+            acc[1].extend(cpu)
         n_plain.append(len(stixel_world(disp, cam, cfg)["u"]))
         n_sem.append(len(stixel_world(disp, cam, cfg, probs)["u"]))
+
+    def med(x):
+        return round(float(np.median(x)), 2)
+
     return {
-        "stixels_ms": round(float(np.median(plain)), 2),
-        "semantic_stixels_ms": round(float(np.median(sem)), 2),
-        "road_ms": round(float(np.median(road)), 2),
+        "stixels_ms": med(plain[0]),
+        "semantic_stixels_ms": med(sem[0]),
+        "road_ms": med(road[0]),
+        # CPU time of the process over all threads: what the work costs when the cores are shared
+        "stixels_cpu_ms": med(plain[1]),
+        "semantic_stixels_cpu_ms": med(sem[1]),
         "frame_width_px": W, "frame_height_px": H,
-        "frames": len(frames), "repeat": repeat, "runs_per_variant": len(plain),
+        "frames": len(frames), "repeat": repeat, "runs_per_variant": len(plain[0]),
         "frames_source": source,
         "stixel_width_px": cfg.stixel_width, "row_step_px": cfg.row_step,
         "obstacle_stixels_per_frame_median": float(np.median(n_plain)),

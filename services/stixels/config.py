@@ -25,9 +25,9 @@ class StixelWorldConfig(BaseModel):
     # measurement model
     disparity_sigma_px: float = Field(1.0, gt=0.0, le=16.0, description="disparity noise of objects and sky, px")
     road_sigma_rel: float = Field(
-        0.05, ge=0.0, le=1.0,
+        0.02, ge=0.0, le=1.0,
         description="extra ground noise as a share of the road disparity (pitch and height errors grow with d)")
-    outlier_probability: float = Field(0.1, gt=0.0, lt=1.0,
+    outlier_probability: float = Field(0.3, gt=0.0, lt=1.0,
                                        description="share of valid cells drawn uniformly from [0, max_disparity]")
     p_invalid: float = Field(0.2, gt=0.0, lt=1.0, description="probability of an invalid cell on ground or objects")
     p_invalid_sky: float = Field(0.7, gt=0.0, lt=1.0,
@@ -36,10 +36,10 @@ class StixelWorldConfig(BaseModel):
         0.25, gt=0.01, le=2.0, description="bin of the object cost table (linearly interpolated), px")
 
     # priors (costs in nats)
-    segment_cost: float = Field(4.0, ge=0.0, le=100.0, description="cost of every new segment (length prior)")
+    segment_cost: float = Field(8.0, ge=0.0, le=100.0, description="cost of every new segment (length prior)")
     gravity_cost: float = Field(8.0, ge=0.0, le=1000.0,
                                 description="object on ground whose disparity is below the road's there (floats)")
-    below_ground_cost: float = Field(50.0, ge=0.0, le=1000.0,
+    below_ground_cost: float = Field(6.0, ge=0.0, le=1000.0,
                                      description="object on ground whose disparity is above the road's (sunk)")
     gravity_tolerance_px: float = Field(1.5, ge=0.0, le=64.0,
                                         description="disparity gap to the road tolerated at an object's foot, px")

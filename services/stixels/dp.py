@@ -40,8 +40,9 @@ class Segmentation:
     2 sky); ``disparity`` (px: the object's fitted value, the mean measured one on ground, 0 on sky,
     −1 where a segment has no valid cell); ``semantic`` (UON class index, −1 without semantics);
     ``inliers`` (share of an object's valid cells within 2σ of its disparity); ``n_valid`` (valid
-    pixels). ``road`` is the (H,) expected road disparity used, ``road_fitted`` whether it came from
-    the data. ``shape`` is the disparity's (H, W).
+    pixels); ``p_nonfree`` (Semantic Stixels only, else None) the mean p(obstacle) + p(background)
+    over the segment. ``road`` is the (H,) expected road disparity used, ``road_fitted`` whether it
+    came from the data. ``shape`` is the disparity's (H, W).
     """
 
     band: np.ndarray
@@ -61,6 +62,7 @@ class Segmentation:
     shape: tuple[int, int]
     stixel_width: int
     row_step: int
+    p_nonfree: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.band)
@@ -141,8 +143,10 @@ def segment_columns(disparity: np.ndarray, camera: CameraModel, cfg: StixelWorld
     top, bottom = cell_rows(np.arange(n), h, rs)
     road_cells = np.interp(0.5 * (top + bottom), np.arange(h), road)
     road_cells = np.where(road[bottom] > 0, road_cells, 0.0)
+    cell_p = None
     if p is not None:
-        sem = -cfg.semantic_weight * np.log(np.clip(cell_probs(p, sw, rs), cfg.semantic_floor, 1.0))
+        cell_p = cell_probs(p, sw, rs)
+        sem = -cfg.semantic_weight * np.log(np.clip(cell_p, cfg.semantic_floor, 1.0))
         use_sem = True
     else:
         sem = np.zeros((3, ncols, n), np.float32)
@@ -158,6 +162,12 @@ def segment_columns(disparity: np.ndarray, camera: CameraModel, cfg: StixelWorld
     c_valid = np.zeros((ncols, n + 1), np.int64)
     np.cumsum(nvalid, axis=1, out=c_valid[:, 1:])
     n_valid = c_valid[band, k_top + 1] - c_valid[band, k_bottom]
+    p_nonfree = None
+    if cell_p is not None:
+        # every cell of a band has the same pixel count: the mean over cells is the mean over pixels
+        c_nf = np.zeros((ncols, n + 1), np.float64)
+        np.cumsum(cell_p[OBSTACLE] + cell_p[BACKGROUND], axis=1, out=c_nf[:, 1:])
+        p_nonfree = ((c_nf[band, k_top + 1] - c_nf[band, k_bottom]) / (k_top - k_bottom + 1)).astype(np.float32)
     u = band * sw
     return Segmentation(
         band=band, u=u.astype(np.int32), width=np.minimum(sw, w - u).astype(np.int32),
@@ -166,6 +176,7 @@ def segment_columns(disparity: np.ndarray, camera: CameraModel, cfg: StixelWorld
         disparity=ff[take].astype(np.float32), semantic=sl[take].astype(np.int8),
         inliers=inl[take].astype(np.float32), n_valid=n_valid.astype(np.int32),
         road=road.astype(np.float32), road_fitted=bool(fitted), shape=(h, w), stixel_width=sw, row_step=rs,
+        p_nonfree=p_nonfree,
     )
 
 
@@ -191,8 +202,8 @@ def obstacle_mask(seg: Segmentation, cfg: StixelWorldConfig | None = None) -> np
     return (seg.cls == OBJECT) & on_ground & near & tall & (seg.disparity > 0)
 
 
-def obstacle_columns(seg: Segmentation, camera: CameraModel, cfg: StixelWorldConfig | None = None,
-                     probs: np.ndarray | None = None) -> dict[str, np.ndarray]:
+def obstacle_columns(seg: Segmentation, camera: CameraModel,
+                     cfg: StixelWorldConfig | None = None) -> dict[str, np.ndarray]:
     """Stixel columns of the obstacle segments of ``seg`` (see :func:`obstacle_mask`)."""
     cfg = cfg or StixelWorldConfig()
     idx = np.nonzero(obstacle_mask(seg, cfg))[0]
@@ -202,16 +213,8 @@ def obstacle_columns(seg: Segmentation, camera: CameraModel, cfg: StixelWorldCon
     disp = seg.disparity[idx].astype(np.float64)
     rows = seg.v_bottom[idx] - seg.v_top[idx] + 1
     extra = {}
-    if probs is not None:
-        p = np.asarray(probs, dtype=np.float32)
-        # mean p(obstacle) + p(background) over each stixel box (the paper's UON confidence, eq. 3)
-        nonfree = p[OBSTACLE] + p[BACKGROUND]
-        ii = np.zeros((nonfree.shape[0] + 1, nonfree.shape[1] + 1), np.float64)
-        np.cumsum(np.cumsum(nonfree, axis=0), axis=1, out=ii[1:, 1:])
-        v0, v1 = seg.v_top[idx], seg.v_bottom[idx] + 1
-        u0, u1 = seg.u[idx], seg.u[idx] + seg.width[idx]
-        tot = ii[v1, u1] - ii[v0, u1] - ii[v1, u0] + ii[v0, u0]
-        extra["p_uon"] = np.clip(tot / ((v1 - v0) * (u1 - u0)), 0.0, 1.0)
+    if seg.p_nonfree is not None:
+        extra["p_uon"] = np.clip(seg.p_nonfree[idx], 0.0, 1.0)  # the paper's UON confidence (eq. 3)
     return make_columns(
         n, u=seg.u[idx], width=seg.width[idx], v_top=seg.v_top[idx], v_bottom=seg.v_bottom[idx],
         disparity=disp, distance_m=depth_m(disp, camera), height_m=metric_height_m(rows, disp, camera),
@@ -247,4 +250,4 @@ def stixel_world(disparity: np.ndarray, camera: CameraModel, cfg: StixelWorldCon
     """
     cfg = cfg or StixelWorldConfig()
     seg = segment_columns(disparity, camera, cfg, probs)
-    return obstacle_columns(seg, camera, cfg, probs)
+    return obstacle_columns(seg, camera, cfg)

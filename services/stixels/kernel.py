@@ -40,7 +40,7 @@ def _mixture_cost(x, sigma, p_out, uniform):
     return -math.log(p_out * uniform + (1.0 - p_out) * g)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath=True)
 def _band(dcell, road, sem, use_sem, params, out_kb, out_kt, out_cls, out_f, out_sem, out_inl):
     """Segments one band; writes them bottom-up into the ``out_*`` rows and returns their count."""
     (sigma, road_rel, p_out, dmax, p_inv, p_inv_sky, step, seg_cost, grav_cost, below_cost,
@@ -110,73 +110,81 @@ def _band(dcell, road, sem, use_sem, params, out_kb, out_kt, out_cls, out_f, out
             for b in range(nb):
                 oc[k + 1, b] = oc[k, b] + c_inv
 
+    # transposed so that the inner loop (over the segment's bottom cell) reads nearly in order
+    oct_ = np.ascontiguousarray(oc.T)
+
     best = np.full((n, 3), INF)
     arg_kb = np.zeros((n, 3), np.int32)
     arg_prev = np.full((n, 3), -1, np.int32)
     fobj = np.full(n, -1.0)
+    best_g = np.full(n, INF)  # 1-D copies of best[:, GROUND] / best[:, OBJECT] for the inner loop
+    best_o = np.full(n, INF)
 
     for kt in range(n):
         ground_ok_top = nog[kt + 1] == 0.0  # all cells up to kt have a road
+        sv_t, nv_t, gc_t = sv[kt + 1], nv[kt + 1], gc[kt + 1]
+        sf_t, so_t, sb_t = sf[kt + 1], so[kt + 1], sb[kt + 1]
+        row_t = oct_[:, kt + 1]
+        o_best, o_kb, o_prev, o_f = INF, 0, -1, -1.0
+        g_best, g_kb, g_prev = INF, 0, -1
         for kb in range(kt + 1):
             j = kb - 1
             # object segment kb..kt
-            cnt = nv[kt + 1] - nv[kb]
+            cnt = nv_t - nv[kb]
             if cnt > 0.0:
-                f = (sv[kt + 1] - sv[kb]) / cnt
+                f = (sv_t - sv[kb]) / cnt
                 fb = f / step
                 b0 = int(fb)
                 t = fb - b0
-                co = (1.0 - t) * (oc[kt + 1, b0] - oc[kb, b0]) + t * (oc[kt + 1, b0 + 1] - oc[kb, b0 + 1])
+                co = (1.0 - t) * (row_t[b0] - oct_[b0, kb]) + t * (row_t[b0 + 1] - oct_[b0 + 1, kb])
             else:
                 f = -1.0
                 co = (kt + 1 - kb) * c_inv
             if use_sem:
-                co += min(so[kt + 1] - so[kb], sb[kt + 1] - sb[kb])
+                co += min(so_t - so[kb], sb_t - sb[kb])
             co += seg_cost
             if kb == 0:
                 cand = co
                 prev = -1
             else:
-                pg = best[j, GROUND]
+                pg = best_g[j]
+                po = best_o[j]
                 if f >= 0.0:
                     rg = road[j]
                     if f < rg - grav_tol:
                         pg += grav_cost
                     elif f > rg + grav_tol:
                         pg += below_cost
-                po = best[j, OBJECT]
-                if f >= 0.0 and fobj[j] >= 0.0 and f > fobj[j] + order_tol:
-                    po += order_cost
+                    if fobj[j] >= 0.0 and f > fobj[j] + order_tol:
+                        po += order_cost
                 if pg <= po:
                     cand = co + pg
                     prev = GROUND
                 else:
                     cand = co + po
                     prev = OBJECT
-            if cand < best[kt, OBJECT]:
-                best[kt, OBJECT] = cand
-                arg_kb[kt, OBJECT] = kb
-                arg_prev[kt, OBJECT] = prev
-                fobj[kt] = f
+            if cand < o_best:
+                o_best, o_kb, o_prev, o_f = cand, kb, prev, f
 
             # ground segment kb..kt (ground cannot follow ground: only from an object or the bottom)
             if ground_ok_top:
-                cg = gc[kt + 1] - gc[kb] + seg_cost
+                cg = gc_t - gc[kb] + seg_cost
                 if use_sem:
-                    cg += min(sf[kt + 1] - sf[kb], sb[kt + 1] - sb[kb])
+                    cg += min(sf_t - sf[kb], sb_t - sb[kb])
                 if kb == 0:
                     cand = cg
                     prev = -1
                 else:
-                    po = best[j, OBJECT]
+                    po = best_o[j]
                     if fobj[j] >= 0.0 and road[kb] > fobj[j] + order_tol:
                         po += order_cost
                     cand = cg + po
                     prev = OBJECT
-                if cand < best[kt, GROUND]:
-                    best[kt, GROUND] = cand
-                    arg_kb[kt, GROUND] = kb
-                    arg_prev[kt, GROUND] = prev
+                if cand < g_best:
+                    g_best, g_kb, g_prev = cand, kb, prev
+        best[kt, OBJECT], arg_kb[kt, OBJECT], arg_prev[kt, OBJECT], fobj[kt] = o_best, o_kb, o_prev, o_f
+        best[kt, GROUND], arg_kb[kt, GROUND], arg_prev[kt, GROUND] = g_best, g_kb, g_prev
+        best_o[kt], best_g[kt] = o_best, g_best
 
     # sky reaches the top of the band: only segments ending at n - 1
     kt = n - 1

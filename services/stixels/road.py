@@ -5,8 +5,9 @@ road (:func:`services.common.geometry.road_disparity`); real roads crest and sag
 so the profile is measured per frame:
 
 1. a v-disparity histogram (per image row, counts of the valid disparities in ``road_bin_px`` bins);
-2. per row below the horizon, the histogram's mode inside a window around the camera's flat road
-   (so a wall or a car filling a row is not taken for the road), refined to sub-bin precision;
+2. row by row from the bottom up, the lowest significant peak of the row's histogram inside a
+   window around a prediction (the camera's flat road first, then the track of the samples below),
+   refined to sub-bin precision;
 3. a piecewise-linear function of the row fitted to the modes with Huber weights (IRLS), each knot
    pulled gently towards the flat road so rows without samples stay sensible;
 4. above the fitted profile's horizon (where it reaches 0) there is no road.
@@ -18,7 +19,7 @@ import numba
 import numpy as np
 
 from proto.messages import CameraModel
-from services.common.geometry import road_disparity
+from services.common.geometry import road_disparity, road_slant
 from services.stixels.config import StixelWorldConfig
 
 
@@ -60,48 +61,87 @@ def _check_disparity(disparity: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(d, dtype=np.float32)
 
 
-def road_samples(counts: np.ndarray, flat: np.ndarray, cfg: StixelWorldConfig, width: int):
-    """Per-row road disparity samples from a v-disparity histogram.
+@numba.njit(cache=True)
+def _track(counts, flat, slant, bin_px, rel, win_px, need, history):
+    """Road samples row by row from the bottom up; see :func:`road_samples`."""
+    h, nb = counts.shape
+    rows = np.empty(h, np.int64)
+    disp = np.empty(h)
+    votes = np.empty(h)
+    m = 0
+    for v in range(h - 1, -1, -1):
+        if m >= 3:
+            # predict from a line through the last samples, its slope kept near the camera's slant
+            i0 = max(0, m - history)
+            sw = 0.0
+            sv = 0.0
+            sd = 0.0
+            for i in range(i0, m):
+                sw += 1.0
+                sv += rows[i]
+                sd += disp[i]
+            mv, md = sv / sw, sd / sw
+            num = 0.0
+            den = 0.0
+            for i in range(i0, m):
+                num += (rows[i] - mv) * (disp[i] - md)
+                den += (rows[i] - mv) ** 2
+            slope = num / den if den > 0 else slant
+            slope = min(max(slope, 0.5 * slant), 1.5 * slant)
+            pred = md + slope * (v - mv)
+        else:
+            pred = flat[v]
+        if pred <= 2.0 * bin_px:
+            if m >= 3 or v < h // 2:
+                break  # the road's horizon
+            continue
+        half = rel * pred + win_px
+        lo = max(int((pred - half) / bin_px), 1)
+        hi = min(int((pred + half) / bin_px) + 1, nb - 2)
+        best = -1
+        for b in range(lo, hi + 1):
+            c = counts[v, b]
+            if c > 0 and c >= counts[v, b - 1] and c >= counts[v, b + 1]:
+                if counts[v, b - 1] + c + counts[v, b + 1] >= need:
+                    best = b
+                    break
+        if best < 0:
+            continue
+        w0, w1, w2 = counts[v, best - 1], counts[v, best], counts[v, best + 1]
+        tot = w0 + w1 + w2
+        rows[m] = v
+        disp[m] = (w0 * (best - 0.5) + w1 * (best + 0.5) + w2 * (best + 1.5)) * bin_px / tot
+        votes[m] = tot
+        m += 1
+    return rows[:m][::-1].copy(), disp[:m][::-1].copy(), votes[:m][::-1].copy()
+
+
+def road_samples(counts: np.ndarray, flat: np.ndarray, cfg: StixelWorldConfig, width: int,
+                 slant: float | None = None):
+    """Per-row road disparity samples from a v-disparity histogram, tracked from the bottom up.
+
+    Along the ray of a row, every visible surface above the road plane (sidewalk, object, wall) is
+    nearer than the road, so the road is the *lowest* significant peak of the row's histogram, not
+    the highest (a raised sidewalk can outnumber the road's pixels in a row). A peak is a local
+    maximum whose three-bin sum reaches ``road_min_votes · width``. The search window is
+    ``±(road_window_rel · pred + road_window_px)`` around a prediction: the camera's flat road for
+    the first rows, then a line through the last samples (slope within 0.5–1.5 × the camera's
+    slant), so the track follows crests, sags and pitch errors past the calibrated horizon.
 
     Args:
         counts: (H, nbins) v-disparity counts, bins of ``cfg.road_bin_px``.
         flat: (H,) the camera's flat-road disparity per row (<= 0 above its horizon).
-        width: image width (px); a mode needs ``cfg.road_min_votes · width`` votes.
+        width: image width (px).
+        slant: the camera's road slant (px per row); from ``flat`` when omitted.
 
     Returns:
-        (rows, disparities px, weights) of the rows that yielded a sample.
+        (rows, disparities px, votes) of the rows that yielded a sample, rows increasing.
     """
-    h, nbins = counts.shape
-    b = cfg.road_bin_px
-    rows = np.nonzero(flat > 2.0 * b)[0]
-    if len(rows) == 0:
-        return np.zeros(0, int), np.zeros(0), np.zeros(0)
-    half = flat[rows] * cfg.road_window_rel + cfg.road_window_px
-    lo = np.clip(np.floor((flat[rows] - half) / b), 0, nbins - 1).astype(int)
-    hi = np.clip(np.ceil((flat[rows] + half) / b), 0, nbins - 1).astype(int)
-    bins = np.arange(nbins)[None, :]
-    sub = np.where((bins >= lo[:, None]) & (bins <= hi[:, None]), counts[rows], -1.0)
-    # Along the ray of a row, every visible surface above the road plane (sidewalk, object, wall) is
-    # nearer than the road, so the road is the *lowest* significant peak in the window, not the
-    # highest (a raised sidewalk can outnumber the road's pixels in a row). Peaks are local maxima of
-    # the histogram whose three-bin sum reaches the vote threshold (smoothing would merge the road
-    # with a sidewalk two bins away); rows without one fall back to the smoothed histogram's mode.
-    raw = sub.clip(0, None)
-    padded = np.pad(raw, ((0, 0), (1, 1)))
-    tri = padded[:, :-2] + padded[:, 1:-1] + padded[:, 2:]
-    smooth = np.where(sub >= 0, tri + padded[:, 1:-1], -1.0)
-    peak = (sub > 0) & (raw >= padded[:, :-2]) & (raw > padded[:, 2:])
-    need = cfg.road_min_votes * width
-    cand = peak & (tri >= need)
-    has = cand.any(axis=1)
-    mode = np.where(has, np.argmax(cand, axis=1), np.argmax(smooth, axis=1))
-    idx = np.arange(len(rows))[:, None]
-    w3 = padded[idx, mode[:, None] + np.array([0, 1, 2])[None, :]]
-    votes = w3.sum(1)
-    centres = (mode[:, None] + np.array([-1, 0, 1])[None, :] + 0.5) * b
-    disp = (w3 * centres).sum(1) / np.maximum(votes, 1e-9)
-    ok = votes >= cfg.road_min_votes * width
-    return rows[ok], disp[ok], votes[ok]
+    if slant is None:
+        slant = float(np.median(np.diff(flat))) if len(flat) > 1 else 0.0
+    return _track(np.ascontiguousarray(counts, dtype=np.float32), np.asarray(flat, dtype=np.float64),
+                  float(slant), float(cfg.road_bin_px), float(cfg.road_window_rel), float(cfg.road_window_px),
+                  float(cfg.road_min_votes * width), 24)
 
 
 def _hat_basis(v: np.ndarray, knots: np.ndarray) -> np.ndarray:
@@ -118,18 +158,19 @@ def _hat_basis(v: np.ndarray, knots: np.ndarray) -> np.ndarray:
     return a
 
 
-def _knot_rows(flat: np.ndarray, v_top: int, v_bot: int, nk: int) -> np.ndarray:
-    """``nk`` rows from ``v_top`` to ``v_bot`` at geometrically spaced flat-road disparities.
+def _knot_rows(rows: np.ndarray, disp: np.ndarray, nk: int) -> np.ndarray:
+    """``nk`` rows from the first to the last sample at geometrically spaced sample disparities.
 
     Equal steps in log disparity are equal steps in log distance: a crest 40 m ahead bends the
     profile within a few rows near the horizon, which evenly spaced rows would blur into one piece.
     """
-    d0, d1 = max(flat[v_top], 1e-3), max(flat[v_bot], 2e-3)
-    if nk == 1 or d1 <= d0:
+    v_top, v_bot = int(rows[0]), int(rows[-1])
+    mono = np.maximum.accumulate(disp)  # disparity grows down the image
+    d0, d1 = max(mono[0], 0.25), mono[-1]
+    if nk == 1 or d1 <= d0 * 1.01:
         return np.linspace(v_top, v_bot, nk)
     targets = np.geomspace(d0, d1, nk)
-    rows = np.arange(v_top, v_bot + 1)
-    knots = np.interp(targets, flat[rows], rows.astype(float))
+    knots = np.interp(targets, mono, rows.astype(float))
     knots[0], knots[-1] = v_top, v_bot
     # keep knots strictly increasing (at least two rows apart)
     for i in range(1, nk):
@@ -147,7 +188,7 @@ def fit_profile(rows: np.ndarray, disp: np.ndarray, weights: np.ndarray, flat: n
     h = len(flat)
     v_top, v_bot = int(rows.min()), int(rows.max())
     nk = max(1, min(cfg.road_knots, (v_bot - v_top) // 8)) + 1
-    knots = _knot_rows(flat, v_top, v_bot, nk)
+    knots = _knot_rows(rows, disp, nk)
     a = _hat_basis(rows.astype(float), knots)
     w_data = weights / weights.mean()
     prior = np.interp(knots, np.arange(h), flat)
@@ -205,7 +246,7 @@ def estimate_road(disparity: np.ndarray, camera: CameraModel,
         raise ValueError(f"camera width {camera.width} != disparity width {w}; pass camera.scaled({w})")
     flat = np.asarray(road_disparity(np.arange(h, dtype=float), camera), dtype=float)
     counts = _v_disparity(d, float(cfg.road_bin_px), int(np.ceil(cfg.max_disparity_px / cfg.road_bin_px)))
-    rows, disp, votes = road_samples(counts, flat, cfg, w)
+    rows, disp, votes = road_samples(counts, flat, cfg, w, road_slant(camera))
     if len(rows) < cfg.min_road_rows:
         return np.where(flat > 0, flat, 0.0).astype(np.float32), False
     return fit_profile(rows, disp, votes, flat, cfg), True

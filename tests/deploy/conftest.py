@@ -77,10 +77,12 @@ class LabProcesses:
     def __init__(self, logdir: Path):
         self.logdir = logdir
         self.procs: list[tuple[str, subprocess.Popen]] = []
+        self._logs: list = []
 
     def start(self, node: Node, name: str, *args: str, stdout_pipe: bool = False,
               env: dict[str, str] | None = None) -> subprocess.Popen:
         log = open(self.logdir / f"{node.name}-{name}.log", "ab")
+        self._logs.append(log)
         proc = subprocess.Popen([*node.exec_prefix(), PYTHON, *args], cwd=REPO,
                                 stdout=subprocess.PIPE if stdout_pipe else log, stderr=log,
                                 text=stdout_pipe, env={**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})})
@@ -116,6 +118,8 @@ class LabProcesses:
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait()
+        for log in self._logs:
+            log.close()
 
 
 def make_lab(request, tmp_path_factory, names: list[str]) -> tuple[Lab, LabProcesses]:

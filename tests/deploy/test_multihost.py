@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import pytest
 
-from tests.deploy.conftest import CLIENT_BUS, alive, data, make_lab
+from tests.deploy.conftest import CLIENT_BUS, Watcher, alive, data, make_lab
 from tests.deploy.fleet import star_profiles, start_profile
 
 pytestmark = pytest.mark.integration
@@ -123,3 +123,100 @@ def test_acl_config_only_from_the_gateway_node_and_camera_frames_only_from_the_c
         assert not data(seen, "camera.stereo", source), f"camera frames from {source} were delivered"
         assert not data(seen, "dropped", source), f"camera frames from {source} reached the gpu echo"
     assert echo.poll() is None
+
+
+# ---- the real pipeline over three nodes ------------------------------------------------------------------
+def _pipeline_missing() -> str | None:
+    import importlib.util
+
+    from services import registry
+
+    missing = [s for s in registry.PROCESSES if s not in registry.available()]
+    if missing:
+        return f"service nodes not built yet: {', '.join(missing)}"
+    if importlib.util.find_spec("services.gateway.main") is None:
+        return "the gateway (services/gateway/main.py) is not built yet"
+    return None
+
+
+def _uon_model(tmp_path) -> str:
+    """The shipped model, else an untrained export: this test is about the transport, not the weights."""
+    from services.uon.config import DEFAULT_MODEL, resolve_model_path
+
+    model = resolve_model_path(DEFAULT_MODEL)
+    if model.exists():
+        return str(model)
+    torch = pytest.importorskip("torch", reason=f"no UON model at {model} and no torch to export one")
+    from services.uon.export import export_onnx
+    from services.uon.nets import UonFast
+
+    torch.manual_seed(0)
+    return str(export_onnx(UonFast().eval(), tmp_path / "uon-untrained.onnx"))
+
+
+CENTRAL = ["router", "fusion", "gateway"]
+SENSOR = ["router", "camera", "stereo", "fpht"]
+GPU = ["router", "uon"]
+SENSOR_SERVICES = ["camera", "stereo", "fpht"]
+ALL_SERVICES = ["camera", "stereo", "fpht", "uon", "fusion"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("secure", [False, True], ids=["tcp", "mtls-acl"])
+def test_pipeline_on_three_nodes_survives_a_pulled_cable(request, tmp_path_factory, tmp_path, secure):
+    reason = _pipeline_missing()
+    if reason:
+        pytest.skip(reason)
+    lab, procs = make_lab(request, tmp_path_factory, ["central", "sensor", "gpu"])
+    security = {}
+    if secure:  # the shipped per-node configs: mutual TLS between nodes and the fleet's access control
+        from services.deploy.certs import NodeSpec, make_fleet
+        from tests.deploy.fleet import ZENOH
+
+        certs = make_fleet(tmp_path / "tls", [NodeSpec.parse(f"central={lab['central'].address}"),
+                                              NodeSpec.parse("sensor"), NodeSpec.parse("gpu")])
+        security = {"scheme": "tls", "router_config": lambda node: ZENOH / f"router-{node}.json5",
+                    "tls": lambda node: {"root_ca": certs.ca_cert, "certificate": certs.cert(node),
+                                         "private_key": certs.key(node)}}
+    extra = {
+        "central": f'\n[gateway]\nhttp = "127.0.0.1:8080"\nstate_dir = "{tmp_path / "gateway"}"\n',
+        # small, slow frames: the point is the transport, on a 2-core machine
+        "sensor": ('\n[service.camera]\nset = ["synth_width=256", "synth_height=128", "rate_hz=2", '
+                   f'"synth_frames=3", "cache_dir=\\"{tmp_path / "synth"}\\""]\n'
+                   '\n[service.stereo]\nset = ["processing_width=256"]\n'),
+        "gpu": ('\n[service.uon]\nset = ["input_width=256", "intra_op_threads=1", '
+                f'"model_path=\\"{_uon_model(tmp_path)}\\""]\n'),
+    }
+    profiles = star_profiles(lab, tmp_path, hub="central", services={"central": CENTRAL, "sensor": SENSOR, "gpu": GPU},
+                             extra=extra, **security)
+    for node in ("central", "sensor", "gpu"):
+        start_profile(procs, lab, node, profiles[node])
+    status = Watcher(procs.start(lab["central"], "poll", "-m", "tests.deploy.poll_status",
+                                 "http://127.0.0.1:8080/status", stdout_pipe=True))
+
+    def ups(ev):
+        return [e for e in ev if e["event"] == "status"]
+
+    def all_up(ev, names):
+        return bool(ups(ev)) and all(ups(ev)[-1]["up"].get(n) for n in names)
+
+    status.wait(lambda ev: all_up(ev, ALL_SERVICES), 120, "every service up at the gateway")
+    mark = status.mark()
+    status.wait(lambda ev: len({e["fused_frames"] for e in ups(ev)}) >= 3, 60, "fused frames arriving", mark)
+    others = [p for name, p in procs.procs if not name.startswith("sensor-")]
+
+    mark = status.mark()
+    lab.unplug("sensor")
+    down_after = status.wait(lambda ev: bool(ups(ev)) and not any(ups(ev)[-1]["up"].get(n) for n in SENSOR_SERVICES)
+                             and all(ups(ev)[-1]["up"].get(n) for n in ("uon", "fusion")),
+                             LINK_LOSS_BOUND_S + 4, "sensor services down, the others up", mark)
+    assert down_after <= LINK_LOSS_BOUND_S
+
+    mark = status.mark()
+    lab.plug("sensor")
+    status.wait(lambda ev: all_up(ev, ALL_SERVICES), 60, "every service up again", mark)
+    first = ups(status.since(mark))[-1]["fused_frames"]
+    status.wait(lambda ev: ups(ev)[-1]["fused_frames"] >= first + 2, 60, "fused frames again", mark)
+    assert all(p.poll() is None for p in others), "recovery must not restart the other nodes' processes"
+    assert all(p.poll() is None for _, p in procs.procs), "no process may have died"
+    print(f"sensor services down at the gateway {down_after:.2f}s after the cable went")

@@ -91,6 +91,19 @@ def test_threshold_sweep_decides_detections_and_false_positives():
     assert c[0.9]["detection_rate"] == 0.0 and c[0.9]["frames_with_fp"] == 0.0
 
 
+def test_prior_sweep_is_the_threshold_sweep_moved_in_log_odds():
+    sweep = ThresholdSweep()
+    m = FrameMatch(tp=np.array([True, False]), fp=np.array([False, True]), instance=np.array([1, 0]),
+                   free_fraction=np.zeros(2), obstacle_fraction=np.zeros(2), detected={1})
+    sweep.add(m, np.array([0.6, 0.55]), [GtObject(1, 10, 0.1, 5)])
+    # under prior 0.5 neither reaches 0.7; under prior 0.7 the odds triple (x 7/3): 0.6 -> 0.778, 0.55 -> 0.74
+    (low,), (high,) = sweep.prior_curve([0.5], 0.7, 0.5), sweep.prior_curve([0.7], 0.7, 0.5)
+    assert (low["detection_rate"], low["fp_per_frame"]) == (0.0, 0.0)
+    assert (high["detection_rate"], high["fp_per_frame"]) == (1.0, 1.0)
+    # prior 0.3 scales the odds by 3/7: 0.6 -> 0.39, below a threshold of 0.5
+    assert sweep.prior_curve([0.3], 0.5, 0.5)[0]["detection_rate"] == 0.0
+
+
 def test_method_tally_counts_frames_without_objects():
     t = MethodTally()
     m = FrameMatch(tp=np.zeros(2, bool), fp=np.ones(2, bool), instance=np.zeros(2, np.int64),

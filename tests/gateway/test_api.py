@@ -184,3 +184,17 @@ def test_stream_sends_detections_as_they_happen(gateway, bus_session):
                 events.append(json.loads(line[6:]))
                 break
     assert events and events[0]["frame_id"] == 77 and events[0]["count"] == 2
+
+
+def test_a_change_merges_onto_what_the_service_runs(gateway, bus_session):
+    # started with flags (gain 3) and nothing stored: the patch must not reset gain to its default
+    client, _ = gateway
+    echo = EchoNode(bus_session, instance="t1", config={"gain": 3.0})
+    with InProcessService(echo):
+        wait_for(lambda: client.get("/status").json()["services"].get("echo", {}).get("up"), what="echo up")
+        cur = client.get("/config/echo").json()
+        assert cur["config"]["gain"] == 3.0 and cur["source"] == "running:t1"
+        r = client.patch("/config/echo", json={"refuse_gain": 5.0}, headers=AUTH)
+        assert r.status_code == 200, r.text
+        assert echo.config.gain == 3.0 and echo.config.refuse_gain == 5.0
+        assert client.get("/config/echo").json()["source"] == "stored"

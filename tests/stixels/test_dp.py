@@ -79,7 +79,7 @@ class TestBox:
     def test_two_obstacles_in_one_band_when_the_road_shows_between_them(self):
         d = flat_road()
         add_box(d, 25.0, 200, 264, 1.0)
-        add_box(d, 10.0, 200, 264, 0.3)  # low enough to leave the far box's foot in view
+        add_box(d, 10.0, 200, 264, 0.4)  # low enough to leave the far box's foot in view
         cols = stixel_world(d, CAM)
         np.testing.assert_allclose(np.sort(cols["distance_m"][cols["u"] == 224]), [10.0, 25.0], rtol=0.03)
 
@@ -115,7 +115,7 @@ class TestFlatRoad:
 class TestSemanticStixels:
     def test_semantics_find_a_low_far_box_the_disparity_alone_misses(self):
         d = flat_road()
-        top, bottom = add_box(d, 30.0, 200, 240, 0.4)  # 8 rows: its disparity barely departs from the road
+        top, bottom = add_box(d, 30.0, 200, 240, 0.6)  # 11 rows: its disparity departs < 2 px from the road's
         mask = np.zeros(d.shape, bool)
         mask[top: bottom + 1, 200:240] = True
         assert len(stixel_world(d, CAM)["u"]) == 0

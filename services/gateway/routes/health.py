@@ -7,7 +7,6 @@ from typing import Any
 from fastapi import APIRouter
 from fastapi.responses import JSONResponse
 
-from proto import streams
 from services import registry
 from services.gateway.deps import ObserverDep, StateDep
 
@@ -32,19 +31,19 @@ def readyz(state: StateDep, observer: ObserverDep) -> JSONResponse:
     required = required_services(state.settings.required_services)
     services = observer.services()
     down = [name for name in required if not services.get(name, {}).get("up")]
-    flowing, why = frames_flowing(observer, required)
+    flowing, why = frames_flowing(observer, required, state.settings.frames_stale_s)
     ready = not down and flowing
     body: dict[str, Any] = {"ready": ready, "required": required, "down": down, "frames_flowing": flowing,
                             "frames": why}
     return JSONResponse(body, status_code=200 if ready else 503)
 
 
-def frames_flowing(observer, required: list[str]) -> tuple[bool, str]:
-    """Fused frames arriving at the expected rate's alive window when fusion is required; else every
-    required service reports work in its newest status."""
+def frames_flowing(observer, required: list[str], stale_s: float) -> tuple[bool, str]:
+    """A fused frame at most ``stale_s`` old when fusion is required; else every required service
+    reports work in its newest status."""
     if "fusion" in required:
         age = observer.pipeline()["last_fused_age_s"]
-        if streams.health("fusion.stixels", age, None)["alive"]:
+        if age is not None and age <= stale_s:
             return True, f"last fused frame {age:.2f} s ago"
         return False, "no fused frame yet" if age is None else f"last fused frame {age:.1f} s ago"
     idle = []

@@ -1,0 +1,179 @@
+"""systemd units for a node profile: one unit per process, its ExecStart the profile's exact command line.
+
+    python -m services.deploy.systemd deploy/profiles/sensor.toml --out deploy/systemd/sensor
+
+writes ``lostcargo-<process>.service`` for every process of the profile and ``lostcargo.target``
+grouping them. Units run under a throw-away user (``DynamicUser``) with a read-only system, restart
+on failure, and receive the router's TLS files as systemd credentials (so the private key can stay
+root-only on disk). The paths in the commands are those of the install layout ``--root``
+(default ``/opt/lostcargo``: the repository checkout with its venv in ``/opt/lostcargo/.venv``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+from pathlib import Path
+
+from services.deploy.profile import ProcessCommand, Profile, TlsSection, load_profile, profile_commands
+
+REPO = Path(__file__).resolve().parents[2]
+DEFAULT_ROOT = Path("/opt/lostcargo")
+DEFAULT_TLS = TlsSection(root_ca=Path("/etc/lostcargo/tls/ca.pem"), certificate=Path("/etc/lostcargo/tls/node.pem"),
+                         private_key=Path("/etc/lostcargo/tls/node-key.pem"))
+CREDENTIALS = {"root_ca": "ca.pem", "certificate": "node.pem", "private_key": "node-key.pem"}
+
+DESCRIPTIONS = {
+    "router": "zenoh router of this node (the bus hub for its processes)",
+    "camera": "stereo camera source", "stereo": "SGM disparity", "uon": "UON appearance network",
+    "fpht": "FPHT geometric obstacle test", "fusion": "Bayesian fusion of the channels",
+    "gateway": "HTTP gateway: status, config, live view",
+}
+
+HARDENING = """\
+DynamicUser=yes
+StateDirectory=lostcargo-{name}
+Environment=LOSTCARGO_STATE_DIR=%S/lostcargo-{name}
+Environment=PYTHONUNBUFFERED=1
+WorkingDirectory={root}
+ProtectSystem=strict
+ProtectHome=yes
+PrivateTmp=yes
+NoNewPrivileges=yes
+CapabilityBoundingSet=
+AmbientCapabilities=
+ProtectKernelTunables=yes
+ProtectKernelModules=yes
+ProtectKernelLogs=yes
+ProtectControlGroups=yes
+ProtectClock=yes
+ProtectHostname=yes
+RestrictAddressFamilies=AF_INET AF_INET6 AF_UNIX AF_NETLINK
+RestrictNamespaces=yes
+RestrictRealtime=yes
+RestrictSUIDSGID=yes
+LockPersonality=yes
+SystemCallArchitectures=native
+SystemCallFilter=@system-service
+UMask=0077"""
+
+
+def _quote(arg: str) -> str:
+    """One ExecStart argument: ``$`` and ``%`` escaped (except the ``%d`` we put in on purpose), quoted if needed."""
+    arg = arg.replace("$", "$$")
+    arg = re.sub(r"%(?!d/)", "%%", arg)
+    if re.search(r'[\s"\'\\;]', arg):
+        return '"' + arg.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    return arg
+
+
+def _relocate(arg: str, root: Path) -> str:
+    return arg.replace(str(REPO), str(root))
+
+
+def _router_tls_args(tls: TlsSection) -> list[str]:
+    """--cfg patches pointing zenoh at the credentials directory (single-quoted JSON5 strings)."""
+    out = []
+    for key, field in [("root_ca_certificate", "root_ca"), ("listen_certificate", "certificate"),
+                       ("listen_private_key", "private_key"), ("connect_certificate", "certificate"),
+                       ("connect_private_key", "private_key")]:
+        out.append(f"--cfg=transport/link/tls/{key}:'%d/{CREDENTIALS[field]}'")
+    return out
+
+
+def _uses_tls(profile: Profile) -> bool:
+    return profile.tls is not None or (profile.router is not None and profile._config_has_tls())
+
+
+def unit_text(profile: Profile, cmd: ProcessCommand, root: Path = DEFAULT_ROOT, tls: TlsSection | None = None) -> str:
+    """``cmd`` comes from the profile without its [tls] section; ``tls`` says which files to hand over."""
+    argv = [_relocate(a, root) for a in cmd.argv]
+    argv[0] = str(root / ".venv" / "bin" / "python")
+    extra: list[str] = []
+    if cmd.name == "router" and tls is not None:
+        argv += _router_tls_args(tls)
+        if profile.tls is not None:
+            argv += [f"--cfg=transport/link/tls/enable_mtls:{str(tls.mutual).lower()}",
+                     f"--cfg=transport/link/tls/verify_name_on_connect:{str(tls.verify_name_on_connect).lower()}"]
+        extra += [f"LoadCredential={CREDENTIALS[f]}:{getattr(tls, f)}" for f in CREDENTIALS]
+    if cmd.name == "uon":
+        # the GPU: PrivateDevices would hide /dev/nvidia*
+        extra += ["PrivateDevices=no", "DeviceAllow=char-nvidia rw", "DeviceAllow=char-nvidia-uvm rw"]
+    elif cmd.name == "camera":
+        extra += ["PrivateDevices=no", "DeviceAllow=char-video4linux rw"]
+    else:
+        extra += ["PrivateDevices=yes"]
+    env = [f"Environment={k}={v}" for k, v in cmd.env.items()]
+    after = "network-online.target" if cmd.name == "router" else "network-online.target lostcargo-router.service"
+    wants = "network-online.target" + ("" if cmd.name == "router" or "router" not in profile.services
+                                       else " lostcargo-router.service")
+    lines = [
+        f"# lostcargo {cmd.name} on node {profile.node!r}; generated by `python -m services.deploy.systemd`",
+        "[Unit]",
+        f"Description=lostcargo {cmd.name}: {DESCRIPTIONS.get(cmd.name, cmd.name)}",
+        f"After={after}",
+        f"Wants={wants}",
+        "PartOf=lostcargo.target",
+        "StartLimitIntervalSec=60",
+        "StartLimitBurst=5",
+        "",
+        "[Service]",
+        "Type=exec",
+        "ExecStart=" + " ".join(_quote(a) for a in argv),
+        "Restart=on-failure",
+        "RestartSec=2",
+        "TimeoutStopSec=15",
+        "KillSignal=SIGTERM",
+        *env,
+        # each unit its own state directory: dynamic users differ between units
+        HARDENING.format(root=root, name=cmd.name),
+        *extra,
+        "",
+        "[Install]",
+        "WantedBy=lostcargo.target",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def target_text(profile: Profile) -> str:
+    units = " ".join(f"lostcargo-{c}.service" for c in profile.services)
+    return "\n".join([
+        f"# every lostcargo process of node {profile.node!r}: systemctl enable --now lostcargo.target",
+        "[Unit]",
+        f"Description=lostcargo node {profile.node}",
+        f"Wants={units}",
+        "",
+        "[Install]",
+        "WantedBy=multi-user.target",
+        "",
+    ])
+
+
+def units(profile: Profile, root: Path = DEFAULT_ROOT) -> dict[str, str]:
+    """File name -> text of every unit of the profile."""
+    tls = (profile.tls or DEFAULT_TLS) if _uses_tls(profile) else None
+    bare = profile.model_copy(update={"tls": None})  # the unit passes credentials, not the profile's paths
+    out = {f"lostcargo-{c.name}.service": unit_text(profile, c, root, tls)
+           for c in profile_commands(bare, python="PYTHON")}
+    out["lostcargo.target"] = target_text(profile)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m services.deploy.systemd", description=__doc__.splitlines()[0])
+    parser.add_argument("profile", type=Path)
+    parser.add_argument("--out", type=Path, required=True, help="directory for the unit files")
+    parser.add_argument("--root", type=Path, default=DEFAULT_ROOT, help=f"install root (default {DEFAULT_ROOT})")
+    args = parser.parse_args(argv)
+    profile = load_profile(args.profile)
+    args.out.mkdir(parents=True, exist_ok=True)
+    for name, text in units(profile, args.root).items():
+        (args.out / name).write_text(text)
+        print(f"wrote {args.out / name}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

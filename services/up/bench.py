@@ -1,0 +1,170 @@
+"""`lostcargo bench pipeline`: the whole system as `lostcargo up` runs it, measured from the outside.
+
+Starts `lostcargo up` (every process of this build plus the gateway, on a private hub and HTTP port),
+waits for the first fused frame, then listens to ``camera.stereo`` and ``fusion.stixels`` for
+``repeats`` windows of ``window_s`` seconds. Fused frames per second is the median over the windows;
+camera-to-fusion latency is the fused frame's arrival time minus its capture stamp (one host, one
+clock), percentiles over every frame of all windows.
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from proto import ProtoError
+from proto import messages as m
+from proto import streams
+from proto.codec import decode_obj
+from proto.schema import decode
+from services.common.bus import BusOptions, open_session
+from services.common.paths import state_dir
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class _Listener:
+    def __init__(self, hub: str, vehicle: str = streams.DEFAULT_VEHICLE):
+        self.session = open_session(BusOptions(connect=[hub], vehicle=vehicle))
+        self.lock = threading.Lock()
+        self.camera: list[tuple[float, int, tuple[int, int]]] = []
+        self.fused: list[tuple[float, int, int, bool, list[str]]] = []  # (at, frame_id, latency_ns, degraded, missing)
+        self.subs = [
+            self.session.declare_subscriber(streams.key(vehicle, "camera.stereo"), self._on_camera),
+            self.session.declare_subscriber(streams.key(vehicle, "fusion.stixels"), self._on_fused),
+        ]
+
+    def _on_camera(self, sample) -> None:
+        try:
+            obj = decode_obj(sample.payload.to_bytes())
+            shape = tuple(obj["left"].shape[:2])
+            fid = int(obj["header"]["frame_id"])
+        except (ProtoError, KeyError, TypeError, AttributeError):
+            return
+        with self.lock:
+            self.camera.append((time.monotonic(), fid, shape))
+
+    def _on_fused(self, sample) -> None:
+        now = time.time_ns()
+        try:
+            f = decode(sample.payload.to_bytes(), m.StixelFrame)
+        except ProtoError:
+            return
+        with self.lock:
+            self.fused.append((time.monotonic(), f.header.frame_id, now - f.header.stamp_ns, f.degraded, f.missing))
+
+    def close(self) -> None:
+        for s in self.subs:
+            s.undeclare()
+        self.session.close()
+
+
+def _get_json(url: str) -> dict:
+    with urllib.request.urlopen(url, timeout=5) as r:
+        return json.loads(r.read())
+
+
+def bench_pipeline(window_s: float = 10.0, repeats: int = 3, warmup_s: float = 5.0, width: int = 1024,
+                   height: int = 512, rate_hz: float = 10.0, start_timeout_s: float = 600.0) -> dict:
+    """Sustained fused fps and camera-to-fusion latency of the running system, synthetic source."""
+    hub = f"tcp/127.0.0.1:{_free_port()}"
+    http = f"127.0.0.1:{_free_port()}"
+    work = Path(tempfile.mkdtemp(prefix="lostcargo-bench-"))
+    # the rendered scenes are kept where `lostcargo up` keeps them, so a second run starts at once
+    cache = state_dir() / "synth-cache"
+    cmd = [sys.executable, "-m", "services.cli", "--log-level", "WARNING", "up", "--hub", hub, "--http", http,
+           "--state-dir", str(work), "--set", f"camera.synth_width={width}", "--set", f"camera.synth_height={height}",
+           "--set", f"camera.rate_hz={rate_hz}", "--set", f"camera.cache_dir={cache}"]
+    log = open(work / "up.log", "wb")
+    proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
+                            env={**os.environ, "LOSTCARGO_API_TOKEN": "bench-" + "0" * 20})
+    listener = None
+    try:
+        deadline = time.monotonic() + start_timeout_s
+        while True:
+            if proc.poll() is not None:
+                raise RuntimeError(f"lostcargo up exited with {proc.returncode}: {(work / 'up.log').read_text()[-2000:]}")
+            try:
+                listener = listener or _Listener(hub)
+            except Exception:  # noqa: BLE001 - the hub is not up yet
+                time.sleep(0.5)
+                continue
+            with listener.lock:
+                if listener.fused:
+                    break
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"no fused frame within {start_timeout_s} s; see {work / 'up.log'}")
+            time.sleep(0.5)
+        time.sleep(warmup_s)
+        windows = []
+        for _ in tqdm(range(repeats), desc="pipeline windows", unit="window"):
+            t0 = time.monotonic()
+            time.sleep(window_s)
+            windows.append((t0, time.monotonic()))
+        time.sleep(1.0)
+        status = _get_json(f"http://{http}/status")
+    finally:
+        if listener is not None:
+            listener.close()
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+        log.close()
+
+    with listener.lock:
+        fused = list(listener.fused)
+        camera = list(listener.camera)
+    fps, cam_fps, lat, degraded = [], [], [], 0
+    for t0, t1 in windows:
+        inside = [f for f in fused if t0 <= f[0] < t1]
+        fps.append(len(inside) / (t1 - t0))
+        cam_fps.append(sum(1 for c in camera if t0 <= c[0] < t1) / (t1 - t0))
+        lat += [f[2] / 1e6 for f in inside]
+        degraded += sum(1 for f in inside if f[3])
+    missing = collections.Counter(name for t0, t1 in windows for f in fused if t0 <= f[0] < t1 for name in f[4])
+    lat_a = np.asarray(lat)
+    services = status.get("services", {})
+    stages = status.get("pipeline", {}).get("stages", {})
+    return {
+        "image_px": list(camera[-1][2][::-1]) if camera else None,
+        "camera_rate_set_hz": rate_hz,
+        "camera_fps_median": round(float(np.median(cam_fps)), 2),
+        "fused_fps_median": round(float(np.median(fps)), 2),
+        "fused_fps_windows": [round(x, 2) for x in fps],
+        "window_s": window_s,
+        "repetitions": repeats,
+        "camera_to_fusion_p50_ms": round(float(np.percentile(lat_a, 50)), 1) if lat_a.size else None,
+        "camera_to_fusion_p95_ms": round(float(np.percentile(lat_a, 95)), 1) if lat_a.size else None,
+        "fused_frames_measured": int(lat_a.size),
+        "degraded_fraction": round(degraded / lat_a.size, 3) if lat_a.size else None,
+        "missing_inputs_count": dict(missing),
+        "stage_compute_p50_ms": {k: round(v["compute_p50_ms"], 1) for k, v in stages.items() if v.get("messages")},
+        "stage_age_p50_ms": {k: round(v["age_p50_ms"], 1) for k, v in stages.items() if v.get("messages")},
+        "services_down": sorted(n for n, s in services.items() if not s.get("up")),
+        "services_given_up": sorted(n for n, s in services.items() if s.get("gave_up")),
+        "target_fused_fps": 8.0,
+    }
+
+
+if __name__ == "__main__":
+    print(json.dumps(bench_pipeline(), indent=2))

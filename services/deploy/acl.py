@@ -20,11 +20,13 @@ from __future__ import annotations
 
 import argparse
 import copy
+import json
 import sys
 from pathlib import Path
 
 from proto import streams
-from services.deploy import json5lite
+import json5
+
 from services.deploy.profile import Profile, load_profile
 
 ALL_MESSAGES = ["put", "delete", "query", "reply", "declare_subscriber", "declare_queryable",
@@ -96,11 +98,12 @@ A node may originate a stream only if it runs the stream's producer ({rights})."
 
 
 def render(base_path: Path, fleet: list[Profile], node: str) -> str:
-    base = json5lite.load(base_path)
+    base = json5.loads(Path(base_path).read_text())
     producers = _producers(fleet)
     mine = sorted(s.name for s in streams.STREAMS.values() if node in producers.get(s.producer, set()))
     rights = f"{node} originates: {', '.join(mine) or 'status and liveliness only'}"
-    return json5lite.dumps(router_config(base, fleet, node), header=HEADER.format(node=node, rights=rights))
+    header = "".join(f"// {line}".rstrip() + "\n" for line in HEADER.format(node=node, rights=rights).splitlines())
+    return header + json.dumps(router_config(base, fleet, node), indent=2) + "\n"
 
 
 def main(argv: list[str] | None = None) -> int:

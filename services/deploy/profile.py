@@ -205,9 +205,9 @@ class Profile(_Section):
         if self.router is None or self.router.zenoh_config is None:
             return False
         try:
-            from services.deploy import json5lite
+            import json5
 
-            doc = json5lite.load(self.router.zenoh_config)
+            doc = json5.loads(Path(self.router.zenoh_config).read_text())
         except OSError:
             return True  # a missing file is reported on its own
         except ValueError:

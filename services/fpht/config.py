@@ -66,6 +66,10 @@ class FphtConfig(BaseModel):
     fit_to_sgm: bool = Field(True, description="shrink each stixel to the SGM pixels at its disparity "
                                                "(where there are at least fit_min_share of them)")
     fit_min_share: float = Field(0.2, ge=0, le=1)
+    fit_tol_px: float = Field(0.5, ge=0, le=64, description="agreement of SGM with a stixel: tol_px + tol_rel·d")
+    fit_tol_rel: float = Field(0.02, ge=0, le=1)
+    fit_drop_share: float | None = Field(None, ge=0, le=1,
+                                         description="drop a stixel SGM contradicts where SGM is valid on this share")
     stixel_width_px: int = Field(8, ge=1, le=128, description="column band of one stixel, px")
     min_disparity_px: float = Field(1.0, ge=0, le=512, description="obstacle points nearer the horizon are ignored")
 

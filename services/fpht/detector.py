@@ -103,25 +103,35 @@ def obstacle_points(stats: PatchStats, cfg: FphtConfig) -> np.ndarray:
 
 
 def fit_to_disparity(u: np.ndarray, width: np.ndarray, v_top: np.ndarray, v_bot: np.ndarray, disp: np.ndarray,
-                     disparity: np.ndarray, tol_px: float, tol_rel: float, min_share: float):
-    """Shrink each stixel rectangle to the pixels whose SGM disparity agrees with the stixel's.
+                     disparity: np.ndarray, tol_px: float, tol_rel: float, min_share: float,
+                     drop_share: float | None = None):
+    """Shrink each stixel rectangle to the rows and columns where SGM agrees with its disparity.
 
-    A patch that straddles a vertical surface and the road in front of or beside it reports its
-    point at the patch centre, which may lie on the road; the SGM pixels at the obstacle's own
-    disparity say where the surface is. A stixel with fewer than ``min_share`` agreeing pixels
-    (an obstacle SGM smoothed away) keeps its rectangle. All arrays (n,); returns new copies.
+    A patch that straddles a vertical surface and the road beside or below it reports its point
+    at the patch centre, which may lie on the road; the SGM pixels at the obstacle's own disparity
+    say where the surface is. Rows (then columns) where at least half the pixels agree within
+    tol_px + tol_rel·d are kept. A stixel with fewer than ``min_share`` agreeing pixels (an
+    obstacle SGM smoothed away) keeps its rectangle, unless ``drop_share`` is set and SGM is
+    valid on at least that share of it: then SGM contradicts the point and the stixel is dropped.
+    All arrays (n,); returns new copies and a (n,) keep mask.
     """
     u, width, v_top, v_bot = (np.array(a, copy=True) for a in (u, width, v_top, v_bot))
+    keep = np.ones(len(u), bool)
     for i in range(len(u)):
         win = disparity[v_top[i]:v_bot[i] + 1, u[i]:u[i] + width[i]]
         agree = np.abs(win - disp[i]) <= tol_px + tol_rel * disp[i]
         if agree.sum() < max(min_share * win.size, 1):
+            if drop_share is not None and (win > 0).mean() >= drop_share:
+                keep[i] = False
             continue
-        rows = np.flatnonzero(agree.any(axis=1))
-        cols = np.flatnonzero(agree.any(axis=0))
+        rows = np.flatnonzero(agree.mean(axis=1) >= 0.5)
+        if len(rows) == 0:
+            rows = np.flatnonzero(agree.any(axis=1))
+        cols_ok = agree[rows[0]:rows[-1] + 1].mean(axis=0) >= 0.5
+        cols = np.flatnonzero(cols_ok) if cols_ok.any() else np.flatnonzero(agree.any(axis=0))
         v_top[i], v_bot[i] = v_top[i] + rows[0], v_top[i] + rows[-1]
         u[i], width[i] = u[i] + cols[0], cols[-1] - cols[0] + 1
-    return u, width, v_top, v_bot
+    return u, width, v_top, v_bot, keep
 
 
 def stixels_from_points(points: np.ndarray, stats: PatchStats, grid: Grid, camera: CameraModel,
@@ -167,9 +177,13 @@ def stixels_from_points(points: np.ndarray, stats: PatchStats, grid: Grid, camer
     v_bot_i = np.maximum(v_bot_i, v_top_i)
     width = np.minimum(cfg.stixel_width_px, w - u)
     if disparity is not None and cfg.fit_to_sgm:
-        u, width, v_top_i, v_bot_i = fit_to_disparity(u, width, v_top_i, v_bot_i, disp, disparity,
-                                                      cfg.cluster_disparity_tol_px, cfg.cluster_disparity_tol_rel,
-                                                      cfg.fit_min_share)
+        u, width, v_top_i, v_bot_i, keep = fit_to_disparity(
+            u, width, v_top_i, v_bot_i, disp, disparity, cfg.fit_tol_px, cfg.fit_tol_rel, cfg.fit_min_share,
+            cfg.fit_drop_share)
+        if not keep.all():
+            u, width, v_top_i, v_bot_i, disp, counts, llr = (a[keep] for a in (u, width, v_top_i, v_bot_i, disp,
+                                                                               counts, llr))
+            n = int(keep.sum())
     rows = v_bot_i - v_top_i + 1
     with np.errstate(over="ignore"):
         confidence = 1.0 / (1.0 + np.exp(np.clip(llr, -50, 50)))  # paper eq. 4

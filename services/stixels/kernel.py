@@ -94,7 +94,7 @@ def _band(dcell, road, sem, use_sem, params, out_kb, out_kt, out_cls, out_f, out
     for j in range(ntab):
         tab[j] = _mixture_cost(j * ts, sigma, p_out, uniform) - far
     reach = int(8.0 * sigma / step) + 1
-    oc = np.zeros((n + 1, nb))
+    oc = np.zeros((n + 1, nb), np.float32)  # float32: the table stays in cache; 1e-4 nats at worst
     for k in range(n):
         d = dcell[k]
         if d > 0.0:

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from proto import streams
-from services.deploy import json5lite
+import json5
 from services.deploy.acl import hub_of, render, router_acl
 from services.deploy.profile import load_profile, parse_profile
 
@@ -57,5 +57,5 @@ def test_hub_must_be_unique(tmp_path):
 def test_shipped_router_configs_are_what_the_generator_makes(node):
     path = REPO / "deploy" / "zenoh" / f"router-{node}.json5"
     expected = render(REPO / "deploy" / "zenoh" / "router-tls.json5", FLEET, node)
-    assert json5lite.loads(path.read_text()) == json5lite.loads(expected), \
+    assert json5.loads(path.read_text()) == json5.loads(expected), \
         "regenerate: python -m services.deploy.acl deploy/profiles/*.toml --write deploy/zenoh"

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from services.deploy import json5lite
+import json5
 
 ZENOH = Path(__file__).resolve().parents[2] / "deploy" / "zenoh"
 FILES = sorted(ZENOH.glob("*.json5"))
@@ -36,7 +36,7 @@ def test_there_are_router_peer_and_client_configs():
 @pytest.mark.parametrize("path", FILES, ids=lambda p: p.name)
 def test_zenoh_loads_the_file_and_knows_every_key(path):
     conf = zenoh.Config.from_file(str(path))  # raises on unknown top-level keys
-    doc = json5lite.load(path)
+    doc = json5.loads(path.read_text())
     # zenoh drops some misspelt nested keys silently: everything we wrote must be in what it loaded
     assert _missing(doc, json.loads(str(conf))) == []
     assert json.loads(conf.get_json("mode")) == doc["mode"]
@@ -64,8 +64,3 @@ def test_a_misspelt_nested_key_is_caught():
     assert _missing(doc, json.loads(str(conf))) == ["/connect/retry/period_init_msec"]
 
 
-def test_json5lite_reads_comments_unquoted_keys_and_trailing_commas():
-    assert json5lite.loads('// c\n{ a: 1, "b": [1, 2,], c: "x // not a comment", }') == \
-        {"a": 1, "b": [1, 2], "c": "x // not a comment"}
-    with pytest.raises(ValueError, match="line 2"):
-        json5lite.loads("{\n a: }")

@@ -78,6 +78,33 @@ def left_patches(left: np.ndarray, grid: Grid) -> np.ndarray:
     return np.take(np.asarray(left, np.float32)[vi], ui, axis=1).reshape(Gi, P, Gj, P)
 
 
+def noise_level_function(image: np.ndarray, bins: int = 16, top: float = 255.0) -> np.ndarray:
+    """Noise σ (grey levels) as a function of brightness: (bins,) values for equal brightness bins.
+
+    Sensor noise depends on the signal (and a camera's tone curve amplifies it in the dark), so
+    one σ per image over- or under-states it in shadows. Per bin of local mean brightness the
+    median |Laplacian-mask response| / (0.6745·6) estimates σ (the median shrugs off texture
+    better than Immerkær's mean). Bins without pixels take their neighbours' value.
+    """
+    img = np.asarray(image, dtype=np.float32)
+    k = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], np.float32)
+    resp = np.abs(cv2.filter2D(img, cv2.CV_32F, k))[1:-1, 1:-1].ravel()
+    level = cv2.blur(img, (3, 3))[1:-1, 1:-1].ravel()
+    b = np.clip((level * (bins / top)).astype(np.int64), 0, bins - 1)
+    out = np.full(bins, np.nan)
+    order = np.argsort(b, kind="stable")
+    edges = np.searchsorted(b[order], np.arange(bins + 1))
+    for i in range(bins):
+        sel = resp[order[edges[i]:edges[i + 1]]]
+        if sel.size >= 200:
+            out[i] = np.median(sel) / (0.6745 * 6.0)
+    ok = np.isfinite(out)
+    if not ok.any():
+        return np.full(bins, estimate_noise_sigma(img))
+    idx = np.arange(bins)
+    return np.interp(idx, idx[ok], out[ok]).astype(np.float32)
+
+
 def _kernel(frac: float, interpolation: str) -> np.ndarray:
     """Taps at x−1, x, x+1, x+2 that sample a row at x + frac (Catmull-Rom cubic or linear)."""
     f = frac
@@ -165,7 +192,7 @@ def _window_sums(strip_cols: np.ndarray, P: int) -> np.ndarray:
     The first window is summed, each next one adds the sample entering and drops the one leaving.
     """
     nwin = strip_cols.shape[-1] - P + 1
-    out = np.empty(strip_cols.shape[:-1] + (nwin,), np.float32)
+    out = np.empty(strip_cols.shape[:-1] + (nwin,), strip_cols.dtype)
     out[..., 0] = strip_cols[..., :P].sum(axis=-1)
     for k in range(1, nwin):
         out[..., k] = out[..., k - 1] + strip_cols[..., k + P - 1] - strip_cols[..., k - 1]
@@ -184,13 +211,14 @@ def correlations(lc: np.ndarray, strips: np.ndarray, energy: np.ndarray | None =
     """
     P = lc.shape[1]
     nwin = strips.shape[3] - P + 1
-    # centre each strip first: float32 sums of raw grey values would cancel in ‖W_c‖² and in
-    # 1 − ρ (that is where an offset of the right image would leak into the statistic)
-    strips = strips - (np.einsum("apbm->ab", strips) / float(P * strips.shape[3]))[:, None, :, None]
+    # centre each strip first (in place: strips is a fresh gather): float32 products of raw grey
+    # values would cancel in 1 − ρ, which is where an offset of the right image would leak in
+    np.subtract(strips, (np.einsum("apbm->ab", strips) / float(P * strips.shape[3]))[:, None, :, None], out=strips)
     cross = np.stack([np.einsum("apbq,apbq->ab", lc, strips[..., k:k + P]) for k in range(nwin)], axis=-1)
     col_sum = np.einsum("apbm->abm", strips)  # (Gi, Gj, P + 2K)
     col_sq = np.einsum("apbm,apbm->abm", strips, strips)
-    s1, s2 = _window_sums(np.stack([col_sum, col_sq]), P)
+    # float64 here: ‖W_c‖² = Σw² − (Σw)²/n cancels most digits of raw grey values
+    s1, s2 = _window_sums(np.stack([col_sum, col_sq]).astype(np.float64), P)
     n = float(P * P)
     var_w = np.maximum(s2 - s1 * s1 / n, 0.0)  # ‖W_c‖²
     if energy is None:
@@ -273,7 +301,7 @@ class PatchStats:
     alpha_o: np.ndarray  # px, disparity of H_o
     energy: np.ndarray  # ‖L_c‖², grey levels²
     valid: np.ndarray  # bool: tested (strips inside the right image, textured)
-    sigma: float  # noise σ of one image used, grey levels
+    sigma: float  # noise σ of one image (the median over brightness when estimated), grey levels
     sigma_r2: np.ndarray | None = None  # per-patch residual variance, grey levels²
 
     @property
@@ -296,7 +324,8 @@ def patch_statistics(left: np.ndarray, right: np.ndarray, grid: Grid, alpha0: np
         slant: Δd of the free-space hypothesis, px of disparity per image row.
         radius: offsets α0 − radius … α0 + radius are searched (1 px steps + parabola) for H_o.
         radius_free: the same for H_f (None: ``radius``).
-        sigma: noise σ of one image in grey levels; None estimates it from ``left``.
+        sigma: noise σ of one image in grey levels; None estimates it per patch from the noise
+            level function of ``left`` (:func:`noise_level_function`) at the patch's brightness.
         interpolation, phases: sub-pixel resampling of the right image (see :class:`PhaseStack`).
         model_sigma_px: σ of the disparity deviation a planar model leaves (px); adds
             model_sigma_px² · mean(∂L/∂u)² to the per-pixel residual variance of a patch.
@@ -317,9 +346,13 @@ def patch_statistics(left: np.ndarray, right: np.ndarray, grid: Grid, alpha0: np
         raise ValueError(f"alpha0 has shape {alpha0.shape}, the grid {grid.shape}")
     left = np.asarray(left, np.float32)
     right = np.asarray(right, np.float32)
+    top = max(int(grid.v_s.min(initial=0)), 0)
     if sigma is None:
-        sigma = estimate_noise_sigma(left[max(int(grid.v_s.min(initial=0)), 0):])
-    sigma = max(float(sigma), sigma_min)
+        # per patch, from the noise level function at the patch's brightness
+        nlf = np.maximum(noise_level_function(left[top:]), sigma_min)
+    else:
+        nlf = None
+        sigma = max(float(sigma), sigma_min)
     if presmooth_sigma > 0:
         top = int(grid.v_s.min(initial=0))
         left, right = left.copy(), right.copy()
@@ -347,8 +380,14 @@ def patch_statistics(left: np.ndarray, right: np.ndarray, grid: Grid, alpha0: np
     # disparity model error of model_sigma_px causes on this patch's horizontal gradients
     gx = 0.5 * (lp[..., 2:] - lp[..., :-2])
     grad2 = np.einsum("apbq,apbq->ab", gx, gx) / float(P * (P - 2))
-    sigma_r2 = 2.0 * sigma * sigma + model_sigma_px ** 2 * grad2
-    textured = energy / (P * P) >= min_texture_snr * sigma * sigma
+    if nlf is not None:
+        level = np.clip((mean * (len(nlf) / 255.0)).astype(np.int64), 0, len(nlf) - 1)
+        sig2 = nlf[level].astype(np.float32) ** 2
+        sigma = float(np.median(nlf))
+    else:
+        sig2 = np.float32(sigma * sigma)
+    sigma_r2 = 2.0 * sig2 + model_sigma_px ** 2 * grad2
+    textured = energy / (P * P) >= min_texture_snr * sig2
     valid = inside_all & textured
     t = (ssd["f"] - ssd["o"]) / sigma_r2
     sel = valid if refine_above is None else valid & (t > refine_above)

@@ -10,11 +10,13 @@ flat road with boxes, noise, outliers and holes); ``frames_source`` says which.
 Figures (medians over ``repeat`` runs on every frame, after one warm-up run that also loads the
 compiled kernels): ``stixels_ms``, ``semantic_stixels_ms`` (wall time of the whole
 :func:`stixel_world` call: road fit, cells, DP, stixels), ``road_ms`` (the road profile alone), and
-``*_cpu_ms`` (process CPU time over all numba threads: the cost when the cores are shared).
+``*_cpu_ms`` (process CPU time: the cost when the cores are shared with other work). The
+kernel is single-threaded; ``load_avg_1m`` says how busy the machine was.
 """
 
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
@@ -89,8 +91,6 @@ def bench_stixels(repeat: int = 10, cfg: StixelWorldConfig | None = None) -> dic
         frames, source = _rendered_frames()
     except ImportError:
         frames, source = _synthetic_frames()
-    import numba
-
     t0 = time.perf_counter()
     stixel_world(frames[0][0], frames[0][1], cfg, frames[0][2])  # loads / compiles the kernels
     stixel_world(frames[0][0], frames[0][1], cfg)
@@ -114,7 +114,7 @@ def bench_stixels(repeat: int = 10, cfg: StixelWorldConfig | None = None) -> dic
         "stixels_ms": med(plain[0]),
         "semantic_stixels_ms": med(sem[0]),
         "road_ms": med(road[0]),
-        # CPU time of the process over all threads: what the work costs when the cores are shared
+        # process CPU time: what the work costs when the cores are shared with other work
         "stixels_cpu_ms": med(plain[1]),
         "semantic_stixels_cpu_ms": med(sem[1]),
         "frame_width_px": W, "frame_height_px": H,
@@ -123,6 +123,6 @@ def bench_stixels(repeat: int = 10, cfg: StixelWorldConfig | None = None) -> dic
         "stixel_width_px": cfg.stixel_width, "row_step_px": cfg.row_step,
         "obstacle_stixels_per_frame_median": float(np.median(n_plain)),
         "semantic_obstacle_stixels_per_frame_median": float(np.median(n_sem)),
-        "numba_threads": int(numba.get_num_threads()),
         "first_call_s": round(first_s, 2),
+        "load_avg_1m": round(os.getloadavg()[0], 2),
     }

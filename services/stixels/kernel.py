@@ -120,7 +120,19 @@ def _band(dcell, road, sem, use_sem, params, out_kb, out_kt, out_cls, out_f, out
     best_g = np.full(n, INF)  # 1-D copies of best[:, GROUND] / best[:, OBJECT] for the inner loop
     best_o = np.full(n, INF)
 
+    # The top run of invalid cells without road (unmatched rows above the horizon) where the heat
+    # map, if any, does not favour obstacle over background: no optimal segmentation lets a segment
+    # end inside it below the top. An object reaching into it pays p_invalid per cell where a sky
+    # segment pays p_invalid_sky > p_invalid, its semantic cost grows by at least the sky's there,
+    # and ground cannot be there; so states ending inside the run are skipped (exact).
+    run = n
+    while run > 0 and dcell[run - 1] <= 0.0 and road[run - 1] <= 0.0 and (
+            not use_sem or sem[1, run - 1] >= sem[2, run - 1]):
+        run -= 1
+
     for kt in range(n):
+        if run <= kt < n - 1:
+            continue
         ground_ok_top = nog[kt + 1] == 0.0  # all cells up to kt have a road
         sv_t, nv_t, gc_t = sv[kt + 1], nv[kt + 1], gc[kt + 1]
         sf_t, so_t, sb_t = sf[kt + 1], so[kt + 1], sb[kt + 1]
@@ -259,9 +271,13 @@ def _band(dcell, road, sem, use_sem, params, out_kb, out_kt, out_cls, out_f, out
     return m
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True)
 def segment_bands(dcells, road, sem, use_sem, params):
     """All bands: ``dcells`` (bands, n) float32, ``road`` (n,) per cell, ``sem`` (3, bands, n) costs.
+
+    Serial on purpose: on shared cores (the pipeline's other stages, other processes) a parallel
+    loop over bands spent more time waiting than it saved (measured: 1 thread 63 ms wall, 31 ms CPU;
+    2 threads 110 ms wall, 49 ms CPU per 1024 × 512 frame on this 2-core machine under load).
 
     Returns per band (bands, n) arrays of segment bottom cell, top cell, class, disparity, semantic
     label (−1 without semantics) and inlier share, and (bands,) segment counts.
@@ -274,7 +290,7 @@ def segment_bands(dcells, road, sem, use_sem, params):
     sl = np.zeros((ncols, n), np.int8)
     inl = np.zeros((ncols, n), np.float32)
     counts = np.zeros(ncols, np.int32)
-    for c in numba.prange(ncols):
+    for c in range(ncols):
         counts[c] = _band(dcells[c], road, sem[:, c, :], use_sem, params,
                           kb[c], kt[c], cl[c], ff[c], sl[c], inl[c])
     return kb, kt, cl, ff, sl, inl, counts

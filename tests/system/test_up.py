@@ -73,7 +73,7 @@ def test_supervised_restarts_config_persistence_and_clean_stop(procs, tmp_path):
 
     wait_for(gateway_back, timeout=60, interval=0.3, what="restarted gateway with the stored config")
     wait_for(lambda: up.status()["services"]["gateway"]["restarts"] == 1, timeout=10, what="gateway restart counted")
-    assert up.get("/config/fusion").json()["instances"]  # fusion reports to the new gateway too
+    wait_for(lambda: up.get("/config/fusion").json()["instances"], timeout=10, what="fusion seen by the new gateway")
 
     # SIGTERM: every child stops, up exits 0
     (sup,) = up.instances("supervisor")

@@ -1,0 +1,85 @@
+"""`lostcargo bench stereo`: SGM time at 1024×512 and its accuracy on rendered test scenes."""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+DEFAULT_DATA = "data/synth"
+
+
+def bench_frames(frames: int, data: str | None = None, width: int = 1024):
+    """Up to ``frames`` rendered test frames (left, right, camera, gt disparity, labels) at ``width``.
+
+    From a Lost and Found style folder (``data``, $LOSTCARGO_BENCH_DATA or data/synth, split
+    test) when it exists, else rendered in-process (random test scenes, slower).
+    """
+    root = Path(data or os.environ.get("LOSTCARGO_BENCH_DATA", DEFAULT_DATA))
+    out = []
+    if (root / "leftImg8bit" / "test").is_dir():
+        from services.camera.laf import LafDataset
+
+        ds = LafDataset(root, "test")
+        for ref in ds.frames()[:frames]:
+            f = ds.load(ref)
+            if f.camera.width == width and f.disparity is not None:
+                out.append((f.left, f.right, f.camera, f.disparity, f.labels))
+    if out:
+        return out, str(root)
+    from services.camera.synth.render import render
+    from services.camera.synth.scene import random_camera, random_scene
+
+    for i in range(frames):
+        rng = np.random.default_rng(7000 + i)
+        spec, cam = random_scene(rng, "test"), random_camera(rng, width, width // 2)
+        r = render(spec, cam, seed=i)
+        out.append((r.left, r.right, cam, r.disparity, r.labels))
+    return out, "rendered in-process"
+
+
+def bench_stereo(frames: int = 20, data: str | None = None) -> dict:
+    """Median SGM time at 1024×512 over ``frames`` frames, bad-3 and mean error on valid ground truth.
+
+    Accuracy counts the rows SGM matches (below the horizon margin, see StereoConfig); bad-3 is
+    the share of valid-ground-truth pixels with |error| > 3 px or no SGM value, mean error the
+    mean |error| where both are valid.
+    """
+    from services.stereo.config import StereoConfig
+    from services.stereo.sgm import compute_disparity, first_row, make_matcher
+
+    cfg = StereoConfig(processing_width=1024)
+    matcher = make_matcher(cfg)
+    pairs, source = bench_frames(frames, data)
+    compute_disparity(pairs[0][0], pairs[0][1], pairs[0][2], cfg, matcher)  # warm-up (allocations)
+    ms, bad, holes, n_gt, abs_err, n_both, road_err = [], 0, 0, 0, 0.0, 0, []
+    for left, right, cam, gt, labels in pairs:
+        t0 = time.perf_counter()
+        disp, pcam = compute_disparity(left, right, cam, cfg, matcher)
+        ms.append((time.perf_counter() - t0) * 1e3)
+        rows = slice(first_row(pcam, cfg), None)
+        g, d, lab = gt[rows], disp[rows], labels[rows]
+        valid = g > 0
+        both = valid & (d > 0)
+        err = np.abs(d - g)
+        n_gt += int(valid.sum())
+        holes += int((valid & (d <= 0)).sum())
+        bad += int((valid & ((d <= 0) | (err > 3))).sum())
+        abs_err += float(err[both].sum())
+        n_both += int(both.sum())
+        road_err.append(float(np.median(err[both & (lab == 1)])) if (both & (lab == 1)).any() else np.nan)
+    return {
+        "frames": len(pairs),
+        "source": source,
+        "size_px": [1024, 512],
+        "mode": cfg.mode,
+        "num_disparities": cfg.num_disparities,
+        "sgm_median_ms": round(float(np.median(ms)), 2),
+        "sgm_p90_ms": round(float(np.percentile(ms, 90)), 2),
+        "bad3_pct": round(100.0 * bad / max(n_gt, 1), 2),
+        "no_value_pct": round(100.0 * holes / max(n_gt, 1), 2),
+        "mean_abs_err_px": round(abs_err / max(n_both, 1), 3),
+        "road_median_abs_err_px": round(float(np.nanmedian(road_err)), 3),
+    }

@@ -1,0 +1,77 @@
+"""The stereo node driven in-process (injected session) and the `lostcargo disparity` command."""
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from proto import messages as m
+from proto.schema import decode
+from services.cli import main as cli_main
+from services.stereo.config import StereoConfig
+from services.stereo.encoding import decode_laf
+from services.stereo.node import StereoNode
+from tests.fpht import scenes
+
+
+class _Publisher:
+    def __init__(self, key, sink):
+        self.key, self.sink = key, sink
+
+    def put(self, payload):
+        self.sink.append((self.key, payload))
+
+
+class RecordingSession:
+    def __init__(self):
+        self.sent = []
+
+    def declare_publisher(self, key, **_):
+        return _Publisher(key, self.sent)
+
+    def of(self, suffix, cls):
+        return [decode(p, cls) for k, p in self.sent if k.endswith(suffix)]
+
+
+def test_node_publishes_disparity_keyed_by_frame_id_at_processing_resolution():
+    r = scenes.scene("flat")
+    session = RecordingSession()
+    node = StereoNode(session, config=StereoConfig(processing_width=512))
+    node.setup()
+    frame = m.StereoFrame(header=m.Header("synth", 41, 7), camera=r.camera, left=r.left, right=r.right)
+    node.handle("camera.stereo", frame)
+    (out,) = session.of("stereo/disparity", m.Disparity)
+    assert out.header.frame_id == 41 and out.input_width == 1024
+    assert out.disparity.shape == (256, 512) and out.camera.width == 512
+    assert out.disparity.dtype == np.float32 and out.disparity.min() >= 0
+
+
+def test_node_refuses_nothing_valid_and_rebuilds_its_matcher_on_config():
+    node = StereoNode(RecordingSession(), config=StereoConfig())
+    node.setup()
+    old = node.matcher
+    node.on_config(StereoConfig(num_disparities=96))
+    assert node.matcher is not old and node.matcher.getNumDisparities() == 96
+
+
+def test_disparity_command_writes_lost_and_found_encoding(tmp_path):
+    r = scenes.scene("flat")
+    left, right, cam, out = tmp_path / "l.png", tmp_path / "r.png", tmp_path / "cam.json", tmp_path / "d" / "disp.png"
+    cv2.imwrite(str(left), cv2.cvtColor(r.left, cv2.COLOR_RGB2BGR))
+    cv2.imwrite(str(right), cv2.cvtColor(r.right, cv2.COLOR_RGB2BGR))
+    cam.write_text(json.dumps(r.camera.to_cityscapes()))
+    rc = cli_main(["disparity", "--left", str(left), "--right", str(right), "--camera", str(cam), "--out", str(out),
+                   "--set", "processing_width=512"])
+    assert rc == 0
+    raw = cv2.imread(str(out), cv2.IMREAD_UNCHANGED)
+    assert raw.dtype == np.uint16 and raw.shape == (512, 1024)  # written at the input's resolution
+    d = decode_laf(raw)
+    road = (r.labels == 1) & (r.disparity > 0) & (d > 0)
+    assert np.median(np.abs(d - r.disparity)[road]) < 0.7  # half-resolution SGM, values in input pixels
+
+
+def test_disparity_command_names_a_bad_config_field(tmp_path):
+    with pytest.raises(SystemExit, match="num_disparities"):
+        cli_main(["disparity", "--left", "x", "--right", "y", "--camera", "z", "--out", str(tmp_path / "o.png"),
+                  "--set", "num_disparities=50"])

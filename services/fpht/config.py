@@ -20,15 +20,21 @@ class FphtConfig(BaseModel):
     stride_u_px: int = Field(4, ge=1, le=32, description="horizontal spacing of the patch grid, px")
     horizon_margin_px: int = Field(2, ge=-64, le=256,
                                    description="patch tops start this far below the flat-road horizon, px")
-    sweep_radius_px: int = Field(2, ge=1, le=8,
+    min_distance_m: float = Field(5.0, gt=0, le=1000, description="nearest obstacle searched (rows below its "
+                                                                  "road contact are left out), m")
+    max_distance_m: float = Field(110.0, gt=0, le=10000, description="farthest obstacle searched, m")
+    max_obstacle_height_m: float = Field(0.6, gt=0, le=10, description="tallest obstacle the far rows allow for, m")
+    sweep_radius_px: int = Field(1, ge=1, le=8,
                                  description="the obstacle offset α_o is searched over init ± this, 1 px "
                                              "steps, then refined by a parabola")
-    sweep_radius_free_px: int = Field(2, ge=1, le=8, description="the same for the free-space hypothesis")
+    sweep_radius_free_px: int = Field(1, ge=1, le=8, description="the same for the free-space hypothesis")
     interpolation: Literal["linear", "cubic"] = Field("cubic", description="sub-pixel resampling of the right image")
     subpixel_phases: int = Field(8, ge=1, le=64,
                                  description="right image pre-shifted by 1/phases px steps (resampling precision)")
     slant_scale: float = Field(1.0, ge=0.0, le=3.0,
                                description="free-space slant = slant_scale · B/H (1 = the flat road's)")
+    interleave: bool = Field(True, description="test odd grid columns only beside even-column candidates "
+                                               "(about half the work; see detector.test_patches)")
     presmooth_sigma_px: float = Field(1.0, ge=0, le=4, description="Gaussian blur of both images before matching, px")
     second_stage: bool = Field(True, description="run the 1/4 px second stage on candidate patches")
     refine_margin: float | None = Field(
@@ -44,7 +50,7 @@ class FphtConfig(BaseModel):
     free_inclination_samples: int = Field(3, ge=1, le=9, description="inclinations tried, evenly spaced")
     max_fit_ratio: float = Field(2.0, gt=0, le=1e6,
                                  description="obstacle points need SSD_o / (n·σ_r²) at most this (the plane fits)")
-    gamma: float = Field(8.0, ge=-1000.0, le=10000.0,
+    gamma: float = Field(9.0, ge=-1000.0, le=10000.0,
                          description="decision threshold on T = (SSD_f - SSD_o)/σ_r²; obstacle where T > gamma")
     noise_sigma: float | None = Field(None, gt=0, le=64,
                                       description="grey-level noise σ of one image; None = estimated per frame")
@@ -62,6 +68,8 @@ class FphtConfig(BaseModel):
                                             description="neighbouring obstacle points join when their "
                                                         "disparities differ by at most this + rel · d")
     cluster_disparity_tol_rel: float = Field(0.1, ge=0, le=1)
+    min_cluster_llr: float = Field(0.0, ge=0, le=1e6,
+                                   description="clusters need a mean −llr (= T/2) above gamma/2 + this")
     min_cluster_points: int = Field(2, ge=1, le=1000, description="smaller clusters are discarded")
     fit_to_sgm: bool = Field(True, description="shrink each stixel to the SGM pixels at its disparity "
                                                "(where there are at least fit_min_share of them)")
@@ -75,6 +83,8 @@ class FphtConfig(BaseModel):
 
     @model_validator(mode="after")
     def _check(self) -> "FphtConfig":
+        if self.min_distance_m >= self.max_distance_m:
+            raise ValueError("min_distance_m must be smaller than max_distance_m")
         if self.stride_v_px > self.patch_size_px or self.stride_u_px > self.patch_size_px:
             raise ValueError("grid strides must not exceed patch_size_px (patches would leave gaps)")
         return self

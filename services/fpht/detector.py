@@ -16,7 +16,7 @@ from services.common.geometry import depth_m, horizon_row, metric_height_m, road
 from services.common.stixels import make_columns
 from services.fpht.clusters import label_clusters
 from services.fpht.config import FphtConfig
-from services.fpht.hypotheses import Grid, PatchStats, make_grid, patch_statistics
+from services.fpht.hypotheses import Grid, PatchStats, make_grid, patch_statistics, prepare
 from services.stereo.sgm import pair_to_grey, resize_to
 
 
@@ -68,6 +68,22 @@ def prepare_images(left: np.ndarray, right: np.ndarray, shape: tuple[int, int]) 
     return (resize_to(gl, w, h).astype(np.float32), resize_to(gr, w, h).astype(np.float32))
 
 
+def road_row(distance_m: float, camera: CameraModel) -> float:
+    """Image row where the flat road is ``distance_m`` away (inverse of geometry.road_disparity)."""
+    d = camera.fx * camera.baseline_m / distance_m
+    c, s = np.cos(camera.pitch_rad), np.sin(camera.pitch_rad)
+    return float(camera.v0 + (d * camera.height_m / camera.baseline_m * camera.fy / camera.fx - camera.fy * s) / c)
+
+
+def search_rows(camera: CameraModel, cfg: FphtConfig) -> tuple[float, float]:
+    """Rows the patch grid covers: obstacles of the spec (up to max_obstacle_height_m tall, between
+    min_distance_m and max_distance_m) on a road near the camera's; the last row is a patch's bottom."""
+    far = road_row(cfg.max_distance_m, camera) - cfg.max_obstacle_height_m * camera.fy / cfg.max_distance_m
+    first = max(horizon_row(camera) + cfg.horizon_margin_px, far - cfg.patch_size_px)
+    last = road_row(cfg.min_distance_m, camera) + cfg.patch_size_px / 2
+    return first, last
+
+
 def _refine_above(cfg: FphtConfig) -> float | None:
     if not cfg.second_stage:
         return float("inf")
@@ -76,19 +92,62 @@ def _refine_above(cfg: FphtConfig) -> float | None:
 
 def test_patches(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, camera: CameraModel,
                  cfg: FphtConfig) -> tuple[Grid, PatchStats]:
-    """Grid and per-patch statistics for grey float32 images already at the disparity's size."""
+    """Grid and per-patch statistics for grey float32 images already at the disparity's size.
+
+    With ``cfg.interleave`` the grid's even columns are tested first; the odd columns only in
+    the grid rows and beside the columns where an even-column patch is a candidate (first-stage
+    T > γ − refine_margin). Untested patches are left out (valid False, T = 0). Obstacles span
+    several patches, so this halves the work on a frame with few candidates and loses little.
+    """
     h, w = disparity.shape
-    grid = make_grid(h, w, horizon_row(camera) + cfg.horizon_margin_px, cfg.patch_size_px,
-                     cfg.stride_v_px, cfg.stride_u_px)
+    first, last = search_rows(camera, cfg)
+    grid = make_grid(h, w, first, cfg.patch_size_px, cfg.stride_v_px, cfg.stride_u_px, last)
     alpha0 = initial_disparity(disparity, grid, camera, cfg.init_valid_fraction)
-    stats = patch_statistics(left, right, grid, alpha0, cfg.slant_scale * road_slant(camera),
-                             radius=cfg.sweep_radius_px, radius_free=cfg.sweep_radius_free_px, sigma=cfg.noise_sigma, sigma_min=cfg.noise_sigma_min,
-                             min_texture_snr=cfg.min_texture_snr, interpolation=cfg.interpolation, phases=cfg.subpixel_phases,
-                             model_sigma_px=cfg.model_sigma_px, fine_step=cfg.fine_step_px, fine_half=cfg.fine_half_steps,
-                             refine_above=_refine_above(cfg), presmooth_sigma=cfg.presmooth_sigma_px,
-                             free_slants=inclined_slants(camera, np.deg2rad(cfg.free_inclination_max_deg),
-                                                         cfg.free_inclination_samples))
-    return grid, stats
+    if len(grid.v_s) == 0 or len(grid.u_s) == 0:
+        return grid, _empty_stats(grid, alpha0)
+    prepared = prepare(left, right, int(grid.v_s.min()), presmooth_sigma=cfg.presmooth_sigma_px,
+                       phases=cfg.subpixel_phases, interpolation=cfg.interpolation, sigma=cfg.noise_sigma,
+                       sigma_min=cfg.noise_sigma_min)
+    kw = dict(radius=cfg.sweep_radius_px, radius_free=cfg.sweep_radius_free_px, min_texture_snr=cfg.min_texture_snr,
+              model_sigma_px=cfg.model_sigma_px, fine_step=cfg.fine_step_px, fine_half=cfg.fine_half_steps,
+              refine_above=_refine_above(cfg), prepared=prepared,
+              free_slants=inclined_slants(camera, np.deg2rad(cfg.free_inclination_max_deg),
+                                          cfg.free_inclination_samples))
+    slant = cfg.slant_scale * road_slant(camera)
+    if not cfg.interleave or len(grid.u_s) < 3:
+        return grid, patch_statistics(left, right, grid, alpha0, slant, **kw)
+    even = Grid(grid.v_s, grid.u_s[::2], grid.size)
+    st_even = patch_statistics(left, right, even, alpha0[:, ::2], slant, **kw)
+    out = _empty_stats(grid, alpha0, st_even.sigma)
+    _put(out, st_even, slice(None), slice(None, None, 2))
+    margin = cfg.refine_margin if cfg.refine_margin is not None else 0.0
+    cand = st_even.valid & (st_even.t > cfg.gamma - margin)
+    rows = np.flatnonzero(cand.any(axis=1))
+    if len(rows):
+        ce = np.flatnonzero(cand.any(axis=0))  # even-column indices with a candidate
+        odd = np.union1d(2 * ce - 1, 2 * ce + 1)
+        odd = odd[(odd >= 0) & (odd < len(grid.u_s))]
+        if len(odd):
+            sub = Grid(grid.v_s[rows], grid.u_s[odd], grid.size)
+            st_odd = patch_statistics(left, right, sub, alpha0[np.ix_(rows, odd)], slant, **kw)
+            _put(out, st_odd, rows, odd)
+    return grid, out
+
+
+_STAT_FIELDS = ("t", "ssd_f", "ssd_o", "alpha_f", "alpha_o", "energy", "valid", "sigma_r2")
+
+
+def _empty_stats(grid: Grid, alpha0: np.ndarray, sigma: float = 1.0) -> PatchStats:
+    z = np.zeros(grid.shape, np.float32)
+    return PatchStats(t=z.copy(), ssd_f=z.copy(), ssd_o=z.copy(), alpha_f=alpha0.copy(), alpha_o=alpha0.copy(),
+                      energy=z.copy(), valid=np.zeros(grid.shape, bool), sigma=sigma, sigma_r2=np.ones_like(z))
+
+
+def _put(dst: PatchStats, src: PatchStats, rows, cols) -> None:
+    """Write the statistics of a sub-grid into the full grid's arrays at (rows × cols)."""
+    idx = np.ix_(rows, cols) if not isinstance(rows, slice) else (rows, cols)
+    for name in _STAT_FIELDS:
+        getattr(dst, name)[idx] = getattr(src, name)
 
 
 def obstacle_points(stats: PatchStats, cfg: FphtConfig) -> np.ndarray:
@@ -150,7 +209,8 @@ def stixels_from_points(points: np.ndarray, stats: PatchStats, grid: Grid, camer
     ii, jj = np.nonzero(labels >= 0)
     lab = labels[ii, jj]
     sizes = np.bincount(lab)
-    keep = sizes[lab] >= cfg.min_cluster_points
+    mean_t = np.bincount(lab, weights=stats.t[ii, jj]) / sizes
+    keep = (sizes[lab] >= cfg.min_cluster_points) & (mean_t[lab] > cfg.gamma + 2.0 * cfg.min_cluster_llr)
     ii, jj, lab = ii[keep], jj[keep], lab[keep]
     if len(lab) == 0:
         return make_columns(0)

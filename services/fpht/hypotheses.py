@@ -46,10 +46,12 @@ class Grid:
         return self.u_s + (self.size - 1) / 2.0
 
 
-def make_grid(height: int, width: int, first_row: float, size: int, stride_v: int, stride_u: int) -> Grid:
-    """Patches covering rows from ``first_row`` down to the image bottom and all columns."""
+def make_grid(height: int, width: int, first_row: float, size: int, stride_v: int, stride_u: int,
+              last_row: float | None = None) -> Grid:
+    """Patches covering rows from ``first_row`` down to ``last_row`` (default the image bottom)."""
     top = int(np.clip(np.ceil(first_row), 0, max(height - size, 0)))
-    v_s = np.arange(top, height - size + 1, stride_v, dtype=np.int32)
+    bottom = height if last_row is None else int(np.clip(np.floor(last_row) + 1, top + size, height))
+    v_s = np.arange(top, bottom - size + 1, stride_v, dtype=np.int32)
     u_s = np.arange(0, width - size + 1, stride_u, dtype=np.int32)
     return Grid(v_s=v_s, u_s=u_s, size=size)
 
@@ -68,6 +70,21 @@ def estimate_noise_sigma(image: np.ndarray) -> float:
     return float(np.sqrt(np.pi / 2.0) / 6.0 * np.mean(np.abs(resp)))
 
 
+def _hgrad2(img: np.ndarray, top: int) -> np.ndarray:
+    """Squared horizontal central difference of rows top … end (0 in the first/last column)."""
+    g = np.zeros(img[top:].shape, np.float32)
+    g[:, 1:-1] = 0.5 * (img[top:, 2:] - img[top:, :-2])
+    return g * g
+
+
+def _patch_sums(values: np.ndarray, grid: Grid, top: int) -> np.ndarray:
+    """(Gi, Gj) sums of ``values`` (rows from ``top``) over every patch, from one integral image."""
+    ii = cv2.integral(np.ascontiguousarray(values, np.float32), sdepth=cv2.CV_64F)
+    P = grid.size
+    v0, u0 = (grid.v_s - top)[:, None], grid.u_s[None, :]
+    return (ii[v0 + P, u0 + P] - ii[v0, u0 + P] - ii[v0 + P, u0] + ii[v0, u0]).astype(np.float32)
+
+
 def left_patches(left: np.ndarray, grid: Grid) -> np.ndarray:
     """(Gi, P, Gj, P) float32 patches of the left image (mosaic layout, one gather)."""
     Gi, Gj = grid.shape
@@ -76,33 +93,6 @@ def left_patches(left: np.ndarray, grid: Grid) -> np.ndarray:
     ui = (grid.u_s[:, None] + np.arange(P)[None, :]).reshape(-1)
     # row gather then np.take along columns: several times faster than 2-D fancy indexing
     return np.take(np.asarray(left, np.float32)[vi], ui, axis=1).reshape(Gi, P, Gj, P)
-
-
-def noise_level_function(image: np.ndarray, bins: int = 16, top: float = 255.0) -> np.ndarray:
-    """Noise σ (grey levels) as a function of brightness: (bins,) values for equal brightness bins.
-
-    Sensor noise depends on the signal (and a camera's tone curve amplifies it in the dark), so
-    one σ per image over- or under-states it in shadows. Per bin of local mean brightness the
-    median |Laplacian-mask response| / (0.6745·6) estimates σ (the median shrugs off texture
-    better than Immerkær's mean). Bins without pixels take their neighbours' value.
-    """
-    img = np.asarray(image, dtype=np.float32)
-    k = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], np.float32)
-    resp = np.abs(cv2.filter2D(img, cv2.CV_32F, k))[1:-1, 1:-1].ravel()
-    level = cv2.blur(img, (3, 3))[1:-1, 1:-1].ravel()
-    b = np.clip((level * (bins / top)).astype(np.int64), 0, bins - 1)
-    out = np.full(bins, np.nan)
-    order = np.argsort(b, kind="stable")
-    edges = np.searchsorted(b[order], np.arange(bins + 1))
-    for i in range(bins):
-        sel = resp[order[edges[i]:edges[i + 1]]]
-        if sel.size >= 200:
-            out[i] = np.median(sel) / (0.6745 * 6.0)
-    ok = np.isfinite(out)
-    if not ok.any():
-        return np.full(bins, estimate_noise_sigma(img))
-    idx = np.arange(bins)
-    return np.interp(idx, idx[ok], out[ok]).astype(np.float32)
 
 
 def _kernel(frac: float, interpolation: str) -> np.ndarray:
@@ -151,11 +141,11 @@ def phase_stack(right: np.ndarray, row0: int, phases: int = 8, interpolation: st
     """Build the phase images of ``right`` for rows row0 … end."""
     if interpolation not in _INTERP:
         raise ValueError(f"interpolation must be one of {sorted(_INTERP)}, got {interpolation!r}")
-    src = np.asarray(right[row0:], np.float32)
+    src = np.ascontiguousarray(right[row0:], np.float32)
     out = np.empty((phases,) + src.shape, np.float32)
     for q in range(phases):
         k = _kernel(q / phases, interpolation)[None, :]
-        out[q] = cv2.filter2D(src, cv2.CV_32F, k, anchor=(1, 0), borderType=cv2.BORDER_REPLICATE)
+        cv2.filter2D(src, cv2.CV_32F, k, dst=out[q], anchor=(1, 0), borderType=cv2.BORDER_REPLICATE)
     return PhaseStack(out, row0)
 
 
@@ -301,7 +291,7 @@ class PatchStats:
     alpha_o: np.ndarray  # px, disparity of H_o
     energy: np.ndarray  # ‖L_c‖², grey levels²
     valid: np.ndarray  # bool: tested (strips inside the right image, textured)
-    sigma: float  # noise σ of one image (the median over brightness when estimated), grey levels
+    sigma: float  # noise σ of one image used, grey levels
     sigma_r2: np.ndarray | None = None  # per-patch residual variance, grey levels²
 
     @property
@@ -310,11 +300,36 @@ class PatchStats:
         return -0.5 * self.t
 
 
+@dataclass(frozen=True)
+class Prepared:
+    """Per-frame inputs of the test: blurred left image, phase stack of the blurred right, σ."""
+
+    left: np.ndarray
+    stack: PhaseStack
+    sigma: float
+
+
+def prepare(left: np.ndarray, right: np.ndarray, top: int, *, presmooth_sigma: float = 0.0, phases: int = 8,
+            interpolation: str = "cubic", sigma: float | None = None, sigma_min: float = 1.0) -> Prepared:
+    """Noise σ (raw left image), optional blur and the right image's phase stack, rows top … end."""
+    left = np.asarray(left, np.float32)
+    right = np.asarray(right, np.float32)
+    if sigma is None:
+        sigma = estimate_noise_sigma(left[max(top, 0):])
+    sigma = max(float(sigma), sigma_min)
+    if presmooth_sigma > 0:
+        left, right = left.copy(), right.copy()
+        for img in (left, right):
+            img[top:] = cv2.GaussianBlur(img[top:], (0, 0), presmooth_sigma, borderType=cv2.BORDER_REPLICATE)
+    return Prepared(left=left, stack=phase_stack(right, top, phases, interpolation), sigma=sigma)
+
+
 def patch_statistics(left: np.ndarray, right: np.ndarray, grid: Grid, alpha0: np.ndarray, slant: float,
                      *, radius: int = 2, radius_free: int | None = None, sigma: float | None = None, sigma_min: float = 1.0,
                      min_texture_snr: float = 1.0, interpolation: str = "cubic",
                      phases: int = 8, model_sigma_px: float = 0.0, refine_above: float | None = None,
-                     fine_step: float = 0.25, fine_half: int = 2, free_slants=None, presmooth_sigma: float = 0.0) -> PatchStats:
+                     fine_step: float = 0.25, fine_half: int = 2, free_slants=None, presmooth_sigma: float = 0.0,
+                     prepared: "Prepared | None" = None) -> PatchStats:
     """Both hypotheses and the GLRT statistic for every patch of ``grid``.
 
     Args:
@@ -324,8 +339,7 @@ def patch_statistics(left: np.ndarray, right: np.ndarray, grid: Grid, alpha0: np
         slant: Δd of the free-space hypothesis, px of disparity per image row.
         radius: offsets α0 − radius … α0 + radius are searched (1 px steps + parabola) for H_o.
         radius_free: the same for H_f (None: ``radius``).
-        sigma: noise σ of one image in grey levels; None estimates it per patch from the noise
-            level function of ``left`` (:func:`noise_level_function`) at the patch's brightness.
+        sigma: noise σ of one image in grey levels; None estimates it from ``left``.
         interpolation, phases: sub-pixel resampling of the right image (see :class:`PhaseStack`).
         model_sigma_px: σ of the disparity deviation a planar model leaves (px); adds
             model_sigma_px² · mean(∂L/∂u)² to the per-pixel residual variance of a patch.
@@ -339,25 +353,19 @@ def patch_statistics(left: np.ndarray, right: np.ndarray, grid: Grid, alpha0: np
         free_slants: callable (N,) α_f → list of (N,) slants that H_f may take in the second stage
             (local road inclinations, see :func:`services.fpht.detector.inclined_slants`); the
             best fit counts. None: only ``slant``.
+        prepared: the output of :func:`prepare` for these images, to share it between grids
+            (then presmooth_sigma, phases, interpolation, sigma and sigma_min are its own).
     """
     if left.shape != right.shape or left.ndim != 2:
         raise ValueError(f"left {left.shape} and right {right.shape} must be equal (h, w) images")
     if alpha0.shape != grid.shape:
         raise ValueError(f"alpha0 has shape {alpha0.shape}, the grid {grid.shape}")
-    left = np.asarray(left, np.float32)
-    right = np.asarray(right, np.float32)
-    top = max(int(grid.v_s.min(initial=0)), 0)
-    if sigma is None:
-        # per patch, from the noise level function at the patch's brightness
-        nlf = np.maximum(noise_level_function(left[top:]), sigma_min)
-    else:
-        nlf = None
-        sigma = max(float(sigma), sigma_min)
-    if presmooth_sigma > 0:
-        top = int(grid.v_s.min(initial=0))
-        left, right = left.copy(), right.copy()
-        for img in (left, right):
-            img[top:] = cv2.GaussianBlur(img[top:], (0, 0), presmooth_sigma, borderType=cv2.BORDER_REPLICATE)
+    if prepared is None:
+        prepared = prepare(left, right, int(grid.v_s.min(initial=0)), presmooth_sigma=presmooth_sigma,
+                           phases=phases, interpolation=interpolation, sigma=sigma, sigma_min=sigma_min)
+    elif int(grid.v_s.min(initial=prepared.stack.row0)) < prepared.stack.row0:
+        raise ValueError("the grid starts above the rows the prepared images cover")
+    left, stack, sigma = prepared.left, prepared.stack, prepared.sigma
     P = grid.size
     lp = left_patches(left, grid)
     mean = np.einsum("apbq->ab", lp) / float(P * P)
@@ -367,7 +375,6 @@ def patch_statistics(left: np.ndarray, right: np.ndarray, grid: Grid, alpha0: np
     alpha = {}
     inside_all = np.ones(grid.shape, bool)
     radius_free = radius if radius_free is None else radius_free
-    stack = phase_stack(right, int(grid.v_s.min()), phases, interpolation)
     for name, s, K in (("f", slant, radius_free), ("o", 0.0, radius)):
         strips, inside = right_strips(stack, grid, alpha0, s, K)
         rho = correlations(lc, strips, energy)
@@ -378,14 +385,8 @@ def patch_statistics(left: np.ndarray, right: np.ndarray, grid: Grid, alpha0: np
         inside_all &= inside
     # residual variance per pixel: sensor noise of both images plus the intensity error a
     # disparity model error of model_sigma_px causes on this patch's horizontal gradients
-    gx = 0.5 * (lp[..., 2:] - lp[..., :-2])
-    grad2 = np.einsum("apbq,apbq->ab", gx, gx) / float(P * (P - 2))
-    if nlf is not None:
-        level = np.clip((mean * (len(nlf) / 255.0)).astype(np.int64), 0, len(nlf) - 1)
-        sig2 = nlf[level].astype(np.float32) ** 2
-        sigma = float(np.median(nlf))
-    else:
-        sig2 = np.float32(sigma * sigma)
+    grad2 = _patch_sums(_hgrad2(left, int(grid.v_s.min(initial=0))), grid, int(grid.v_s.min(initial=0))) / float(P * P)
+    sig2 = np.float32(sigma * sigma)
     sigma_r2 = 2.0 * sig2 + model_sigma_px ** 2 * grad2
     textured = energy / (P * P) >= min_texture_snr * sig2
     valid = inside_all & textured

@@ -31,6 +31,7 @@ def run(args: argparse.Namespace) -> int:
 
     from services.gateway.main import create_app
     from services.gateway.settings import GatewaySettings
+    from services.gateway.token import TokenFileError, resolve_token
 
     overrides: dict = {}
     if args.http:
@@ -39,7 +40,14 @@ def run(args: argparse.Namespace) -> int:
         overrides["state_dir"] = args.state_dir
     if args.require:
         overrides["required_services"] = args.require
-    settings = GatewaySettings(**overrides)
+    try:
+        settings = GatewaySettings(**overrides)
+    except ValueError as exc:  # pydantic's ValidationError names the setting
+        raise SystemExit(f"lostcargo gateway: invalid settings: {exc}") from None
+    try:  # fail here, with the reason, rather than inside the server's startup
+        resolve_token(settings.api_token.get_secret_value() if settings.api_token else None, settings.token_path)
+    except TokenFileError as exc:
+        raise SystemExit(f"lostcargo gateway: {exc}") from None
     bus = options_from_args(args)
     app = create_app(settings, bus)
     log.info("gateway serving on http://%s:%d", settings.http_host, settings.http_port)

@@ -83,7 +83,7 @@ class Exposition:
         with hist._lock:
             cum = hist.cumulative()
             total, count = hist.sum, hist.count
-        for bound, c in zip((*hist.bounds, math.inf), cum):
+        for bound, c in zip((*hist.bounds, math.inf), cum, strict=True):
             lines.append(f"{name}_bucket{_labels({**labels, 'le': _num(bound)})} {c}")
         lines.append(f"{name}_sum{_labels(labels)} {_num(float(total))}")
         lines.append(f"{name}_count{_labels(labels)} {count}")

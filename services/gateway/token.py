@@ -30,7 +30,7 @@ def ensure_token_file(path: Path) -> str:
                                  f"(chmod 600 {path})") from None
         token = path.read_text().strip()
         if len(token) < 16:
-            raise TokenFileError(f"token file {path} holds fewer than 16 characters")
+            raise TokenFileError(f"token file {path} holds fewer than 16 characters") from None
         return token
     token = secrets.token_urlsafe(32)
     with os.fdopen(fd, "w") as f:

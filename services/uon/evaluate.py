@@ -21,7 +21,13 @@ import numpy as np
 
 def evaluate(model_path: str, data: str, split: str = "test", limit: int | None = None,
              input_width: int = 1024, stixel_width: int = 8, threads: int = 2, progress: bool = True,
-             **stixel_options) -> dict:
+             held_out_every: int | None = None, **stixel_options) -> dict:
+    """Figures of ``model_path`` on ``split`` of ``data``.
+
+    ``held_out_every=N`` keeps only every N-th frame (index % N == N - 1): with ``split="train"``
+    and the training's ``--val-every`` these are exactly the frames training held out, so stixel
+    settings can be tuned without touching the test split.
+    """
     from tqdm import tqdm
 
     from services.camera.laf import LafDataset
@@ -35,7 +41,10 @@ def evaluate(model_path: str, data: str, split: str = "test", limit: int | None 
                     intra_op_threads=threads, **stixel_options)
     model = load_checked(resolve_model_path(model_path), cfg.providers, (threads, 1), input_width)
     ds = LafDataset(data, split)
-    refs = ds.frames()[:limit] if limit else ds.frames()
+    refs = ds.frames()
+    if held_out_every:
+        refs = [r for i, r in enumerate(refs) if i % held_out_every == held_out_every - 1]
+    refs = refs[:limit] if limit else refs
     pix = PixelMetrics()
     tot = {"instances": 0, "detected": 0, "stixels": 0, "false_positives": 0}
     frames_with_fp = 0
@@ -73,10 +82,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--obstacle-fraction", type=float, default=0.5)
     p.add_argument("--min-rows", type=int, default=1)
     p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--held-out-every", type=int, default=None,
+                   help="only every N-th frame (the frames `lostcargo train --val-every N` held out)")
     a = p.parse_args(argv)
     t0 = time.time()
     res = evaluate(a.model, a.data, a.split, a.limit, a.input_width, a.stixel_width, a.threads,
-                   obstacle_fraction=a.obstacle_fraction, min_rows=a.min_rows)
+                   held_out_every=a.held_out_every, obstacle_fraction=a.obstacle_fraction, min_rows=a.min_rows)
     res["wall_s"] = round(time.time() - t0, 1)
     json.dump(res, sys.stdout, indent=1)
     print()

@@ -239,7 +239,7 @@ def export_checkpoint(ckpt_path: str | pathlib.Path, out: str | pathlib.Path) ->
     net = build(o["arch"], o["width"])
     net.load_state_dict(ckpt["model"])
     net.eval()
-    metrics = ckpt.get("metrics", {})
+    metrics = ckpt.get("metrics") or (ckpt.get("history") or [{}])[-1]  # best.pt or last.pt
     meta = {"arch": o["arch"], "width": o["width"], "epoch": ckpt.get("epoch"), "crop": [o["crop_h"], o["crop_w"]],
             "image_width": o["image_width"], "obstacle_weight": o["obstacle_weight"],
             "validation": {k: v for k, v in metrics.items() if isinstance(v, (int, float))}}

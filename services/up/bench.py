@@ -12,6 +12,7 @@ from __future__ import annotations
 import collections
 import json
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -82,8 +83,12 @@ def _get_json(url: str) -> dict:
 
 
 def bench_pipeline(window_s: float = 10.0, repeats: int = 3, warmup_s: float = 5.0, width: int = 1024,
-                   height: int = 512, rate_hz: float = 10.0, start_timeout_s: float = 600.0) -> dict:
-    """Sustained fused fps and camera-to-fusion latency of the running system, synthetic source."""
+                   height: int = 512, rate_hz: float = 10.0, start_timeout_s: float = 600.0,
+                   sets: tuple[str, ...] = ()) -> dict:
+    """Sustained fused fps and camera-to-fusion latency of the running system, synthetic source.
+
+    ``sets`` are more ``SERVICE.FIELD=JSON`` overrides for `lostcargo up` (e.g. another model file).
+    """
     hub = f"tcp/127.0.0.1:{_free_port()}"
     http = f"127.0.0.1:{_free_port()}"
     work = Path(tempfile.mkdtemp(prefix="lostcargo-bench-"))
@@ -92,6 +97,8 @@ def bench_pipeline(window_s: float = 10.0, repeats: int = 3, warmup_s: float = 5
     cmd = [sys.executable, "-m", "services.cli", "--log-level", "WARNING", "up", "--hub", hub, "--http", http,
            "--state-dir", str(work), "--set", f"camera.synth_width={width}", "--set", f"camera.synth_height={height}",
            "--set", f"camera.rate_hz={rate_hz}", "--set", f"camera.cache_dir={cache}"]
+    for item in sets:
+        cmd += ["--set", item]
     log = open(work / "up.log", "wb")
     proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
                             env={**os.environ, "LOSTCARGO_API_TOKEN": "bench-" + "0" * 20})
@@ -131,6 +138,7 @@ def bench_pipeline(window_s: float = 10.0, repeats: int = 3, warmup_s: float = 5
             proc.wait()
         log.close()
 
+    shutil.rmtree(work, ignore_errors=True)  # kept only when the run failed, for its log
     with listener.lock:
         fused = list(listener.fused)
         camera = list(listener.camera)
@@ -167,4 +175,4 @@ def bench_pipeline(window_s: float = 10.0, repeats: int = 3, warmup_s: float = 5
 
 
 if __name__ == "__main__":
-    print(json.dumps(bench_pipeline(), indent=2))
+    print(json.dumps(bench_pipeline(sets=tuple(sys.argv[1:])), indent=2))

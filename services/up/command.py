@@ -131,7 +131,11 @@ def run(args: argparse.Namespace) -> int:
             print(f"lostcargo up: HTTP address {args.http} is in use; pass --http HOST:PORT", file=sys.stderr)
             return 2
         overrides = {"state_dir": args.state_dir} if args.state_dir else {}
-        settings = GatewaySettings(http_host=host, http_port=port, **overrides)
+        try:
+            settings = GatewaySettings(http_host=host, http_port=port, **overrides)
+        except ValueError as exc:
+            print(f"lostcargo up: invalid gateway settings: {exc}", file=sys.stderr)
+            return 2
         try:
             _, where = resolve_token(settings.api_token.get_secret_value() if settings.api_token else None,
                                      settings.token_path)

@@ -38,7 +38,7 @@ class RestartPolicy:
     max_crashes: int = 5
     crash_window_s: float = 60.0
     stable_s: float = 30.0  # a child that ran this long starts its backoff from scratch
-    stop_timeout_s: float = 8.0
+    stop_timeout_s: float = 4.0  # per wave (services, then the hub): the whole stop stays under 10 s
 
     def backoff(self, quick_crashes: int) -> float:
         """Delay before restart number ``quick_crashes`` (1, 2, ...) of a child that keeps crashing.

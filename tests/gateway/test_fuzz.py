@@ -39,19 +39,21 @@ def test_no_server_errors(fuzz_app):
     assert {op.path for op in operations} >= {"/status", "/config/{service}", "/frames/latest.jpg", "/metrics"}
     failures = []
     for op in operations:
-        documented = documented_5xx(op)
-
-        @given(case=op.as_strategy())
-        @settings(max_examples=25, deadline=None, database=None, suppress_health_check=list(HealthCheck))
-        def run(case):
-            response = case.call(headers=AUTH)
-            # 503 (/readyz) and 504 (no ack) are answers the schema documents; anything else 5xx is a bug
-            assert response.status_code < 500 or response.status_code in documented, (
-                f"{response.status_code} {response.text[:300]} for {case.method} {case.formatted_path} "
-                f"body={getattr(case, 'body', None)!r} query={case.query!r}")
-
         try:
-            run()
+            _fuzz(op, documented_5xx(op))()
         except Exception as exc:  # noqa: BLE001 - gather every operation's failure, then report
             failures.append(f"{op.method.upper()} {op.path}: {exc}")
     assert not failures, "\n".join(failures)
+
+
+def _fuzz(op, documented: set[int]):
+    @given(case=op.as_strategy())
+    @settings(max_examples=25, deadline=None, database=None, suppress_health_check=list(HealthCheck))
+    def run(case):
+        response = case.call(headers=AUTH)
+        # 503 (/readyz) and 504 (no ack) are answers the schema documents; anything else 5xx is a bug
+        assert response.status_code < 500 or response.status_code in documented, (
+            f"{response.status_code} {response.text[:300]} for {case.method} {case.formatted_path} "
+            f"body={getattr(case, 'body', None)!r} query={case.query!r}")
+
+    return run

@@ -149,7 +149,7 @@ def test_fused_stixels_for_consecutive_frames_and_every_frame_accounted_for(syst
     assert all(reason for fid in window for _, reason in dropped.get(fid, []))
 
     ids = sorted(fid for fid in window if fid in fused)
-    steps = [b - a for a, b in zip(ids, ids[1:])]
+    steps = [b - a for a, b in zip(ids[:-1], ids[1:], strict=True)]
     assert steps.count(1) >= 3, f"fused frame ids of the window: {ids}"
     with tap.lock:
         published = [f.header.frame_id for _, f in tap.fused]

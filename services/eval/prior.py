@@ -20,19 +20,18 @@ HEIGHT_EDGES_M = np.array([0, 0.02, 0.04, 0.06, 0.08, 0.10, 0.12, 0.15, 0.2, 0.3
 
 
 def crossover(tp_values: np.ndarray, fp_values: np.ndarray, edges: np.ndarray) -> float | None:
-    """Lower edge of the first bin from which on the true positives' density is at least the
-    false positives' in every bin with data (None when no such bin exists)."""
+    """Lower edge of the first bin, past the last bin where false positives are denser, in which
+    true positives are denser (densities normalised per class); None without such a bin."""
     tp = np.histogram(np.asarray(tp_values, np.float64), edges)[0].astype(np.float64)
     fp = np.histogram(np.asarray(fp_values, np.float64), edges)[0].astype(np.float64)
     if tp.sum() == 0 or fp.sum() == 0:
         return None
     tp /= tp.sum()
     fp /= fp.sum()
-    ok = (tp >= fp) | ((tp == 0) & (fp == 0))
-    for k in range(len(ok)):
-        if ok[k:].all() and tp[k:].sum() > 0:
-            return float(edges[k])
-    return None
+    fp_wins = np.flatnonzero(fp > tp)
+    start = int(fp_wins[-1]) + 1 if fp_wins.size else 0
+    tp_wins = np.flatnonzero(tp[start:] > fp[start:])
+    return float(edges[start + tp_wins[0]]) if tp_wins.size else None
 
 
 class FphtPriorTally:

@@ -17,6 +17,7 @@ import numpy as np
 
 from services.eval.metric import FrameTruth, MetricConfig, ignore_band_px
 from services.eval.pixel import PixelTally
+from services.eval.prior import FphtPriorTally
 from services.eval.tally import GtObject, MethodTally, ThresholdSweep
 
 SWEEP_THRESHOLDS = tuple(round(t, 2) for t in np.arange(0.0, 1.0001, 0.05))
@@ -73,6 +74,7 @@ class Evaluation:
         self.tallies = {m: MethodTally() for m in self.methods}
         self.sweep = ThresholdSweep()
         self.pixel = PixelTally()
+        self.fpht_prior = FphtPriorTally()
         self.frames = 0
         self.timings: dict[str, list[float]] = {}
 
@@ -85,7 +87,10 @@ class Evaluation:
         truth = FrameTruth(labels, instances, ignore_band_px(fx_px, self.metric.ignore_band_deg), self.metric)
         self.frames += 1
         for name in self.methods:
-            self.tallies[name].add(truth.match(result.methods[name]), objects)
+            match = truth.match(result.methods[name])
+            self.tallies[name].add(match, objects)
+            if name == "fpht":
+                self.fpht_prior.add(result.methods[name], match.tp, match.fp)
         if result.candidates is not None:
             m = truth.match(result.candidates)
             self.sweep.add(m, result.candidates["confidence"], objects)
@@ -106,6 +111,8 @@ class Evaluation:
             out["threshold_sweep"] = {"method": "fusion-prob", "curve": self.sweep.curve(self.thresholds)}
             out["prior_sweep"] = {"method": "fusion-prob", "p_thresh": self.fusion_thresh,
                                   "curve": self.sweep.prior_curve(SWEEP_PRIORS, self.fusion_thresh, self.fusion_prior)}
+        if "fpht" in self.tallies:
+            out["fpht_prior"] = self.fpht_prior.summary()
         if self.pixel.pos.sum() or self.pixel.neg.sum():
             out["pixel"] = {"score": "uon p(obstacle)", "pixels": "free space ∪ obstacle", **self.pixel.summary()}
         if self.timings:

@@ -37,6 +37,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="config override for one service, e.g. --set camera.rate_hz=5 (repeatable)")
     parser.add_argument("--no-gateway", action="store_true", help="do not start the gateway")
     parser.add_argument("--max-crashes", type=int, default=5, help="crashes within a minute before a service is given up")
+    parser.add_argument("--profile", default=None, metavar="FILE",
+                        help="start one node of a distributed deployment (deploy/profiles/*.toml); "
+                             "its file gives services, endpoints and options (--source/--only/--set do not apply)")
 
 
 def parse_endpoint(endpoint: str) -> tuple[str, int]:
@@ -105,13 +108,78 @@ def build_children(args: argparse.Namespace, services: list[str], log_level: str
     return children
 
 
+def profile_children(path: str, log_level: str) -> tuple[list[ChildSpec], BusOptions, list[str]]:
+    """The processes of a node profile, in start order, and the bus options of up's own reporter."""
+    from services.deploy.profile import load_profile, profile_commands
+
+    profile = load_profile(path)
+    children = []
+    for cmd in profile_commands(profile, python=sys.executable, log_level=log_level):
+        ready = (lambda h=cmd.ready_tcp[0], p=cmd.ready_tcp[1]: port_open(h, p)) if cmd.ready_tcp else None
+        children.append(ChildSpec(cmd.name, cmd.argv, env=cmd.env, ready=ready))
+    bus = profile.bus
+    opts = BusOptions(mode=bus.mode, connect=list(bus.connect), listen=list(bus.listen),
+                      config_file=str(bus.zenoh_config) if bus.zenoh_config else None, vehicle=profile.vehicle)
+    return children, opts, [c.name for c in children]
+
+
+def run_profile(args: argparse.Namespace) -> int:
+    from services.deploy.profile import ProfileError
+
+    log_level = logging.getLevelName(logging.getLogger().getEffectiveLevel())
+    try:
+        children, opts, names = profile_children(args.profile, log_level)
+    except (ProfileError, OSError) as exc:
+        print(f"lostcargo up: profile {args.profile}: {exc}", file=sys.stderr)
+        return 2
+    print(f"lostcargo up: node profile {args.profile}: {', '.join(names)}", flush=True)
+    return supervise(Supervisor(children, RestartPolicy(max_crashes=args.max_crashes)), opts, [])
+
+
+def supervise(supervisor: Supervisor, opts: BusOptions, banner: list[str]) -> int:
+    """Start every child, report the supervisor's view on the bus, stop all on SIGINT / SIGTERM."""
+    from services.up.reporter import SupervisorReporter
+
+    stop = threading.Event()
+
+    def on_signal(signum, _frame) -> None:
+        log.info("signal %d: stopping every process", signum)
+        stop.set()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    session = None
+    reporter = None
+    code = 0
+    try:
+        supervisor.start_all()
+        session = open_session(opts)
+        reporter = SupervisorReporter(session, opts.vehicle, supervisor)
+        reporter.start()
+        reporter.state = "running"
+        for line in banner:
+            print(line, flush=True)
+        supervisor.run(stop)
+    except RuntimeError as exc:
+        print(f"lostcargo up: {exc}", file=sys.stderr)
+        code = 1
+    finally:
+        # leave the bus before the hub goes, then stop the children (the hub last)
+        if reporter is not None:
+            reporter.close()
+        if session is not None:
+            session.close()
+        supervisor.stop_all()
+    return code
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.profile:
+        return run_profile(args)
     from services import registry
     from services.gateway.command import parse_http
     from services.gateway.settings import GatewaySettings
     from services.gateway.token import TOKEN_ENV, TokenFileError, resolve_token
-    from services.up.reporter import SupervisorReporter
-
     built = registry.available()
     services = [s for s in (args.only or built)]
     missing = [s for s in services if s not in built]
@@ -149,39 +217,8 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f"lostcargo up: {exc}", file=sys.stderr)
         return 2
-    supervisor = Supervisor(children, RestartPolicy(max_crashes=args.max_crashes))
-    stop = threading.Event()
-
-    def on_signal(signum, _frame) -> None:
-        log.info("signal %d: stopping every process", signum)
-        stop.set()
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
-
-    session = None
-    reporter = None
-    code = 0
-    try:
-        supervisor.start_all()
-        opts = BusOptions(connect=[args.hub], vehicle=args.vehicle or BusOptions().vehicle)
-        session = open_session(opts)
-        reporter = SupervisorReporter(session, opts.vehicle, supervisor)
-        reporter.start()
-        reporter.state = "running"
-        print(f"lostcargo up: {', '.join(services)} on {args.hub}", flush=True)
-        if not args.no_gateway:
-            print(f"gateway: http://{args.http}/  (status http://{args.http}/status)", flush=True)
-            print(token_line, flush=True)
-        supervisor.run(stop)
-    except RuntimeError as exc:
-        print(f"lostcargo up: {exc}", file=sys.stderr)
-        code = 1
-    finally:
-        # leave the bus before the hub goes, then stop the children (the hub last)
-        if reporter is not None:
-            reporter.close()
-        if session is not None:
-            session.close()
-        supervisor.stop_all()
-    return code
+    banner = [f"lostcargo up: {', '.join(services)} on {args.hub}"]
+    if not args.no_gateway:
+        banner += [f"gateway: http://{args.http}/  (status http://{args.http}/status)", token_line]
+    opts = BusOptions(connect=[args.hub], vehicle=args.vehicle or BusOptions().vehicle)
+    return supervise(Supervisor(children, RestartPolicy(max_crashes=args.max_crashes)), opts, banner)

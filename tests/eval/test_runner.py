@@ -160,3 +160,15 @@ def test_missing_method_result_is_an_error():
     ev = Evaluation(["fpht"])
     with pytest.raises(KeyError, match="fpht"):
         ev.add(frame().labels, frame().instances, CAM.fx, [], FrameResult(methods={}))
+
+
+def test_fpht_prior_statistics_find_the_crossover():
+    from services.eval.prior import FphtPriorTally, crossover
+
+    t = FphtPriorTally()
+    cols = make_columns(4, n_points=[2, 3, 12, 20], height_m=[0.03, 0.05, 0.2, 0.3])
+    t.add(cols, tp=np.array([False, False, True, True]), fp=np.array([True, True, False, False]))
+    s = t.summary()
+    assert (s["true_positives"], s["false_positives"]) == (2, 2)
+    assert s["points_turn"] == 12.0 and s["height_turn_m"] == 0.2  # first bins holding true positives
+    assert crossover(np.array([1.0]), np.array([]), np.array([0.0, 2.0])) is None

@@ -63,8 +63,9 @@ class _Inbox:
         self._cond = threading.Condition()
         self._seq = itertools.count()
         self.skipped = collections.Counter()
-        # overwritten payloads wait here until the loop reports them as FrameDropped
-        self.overwritten: collections.deque[tuple[str, bytes]] = collections.deque(maxlen=256)
+        # headers of overwritten frames wait here until the loop reports them as FrameDropped
+        # (only the header is kept: holding the payloads could pin hundreds of MB)
+        self.overwritten: collections.deque[tuple[str, m.Header | None]] = collections.deque(maxlen=1024)
 
     def put(self, stream: str, payload: bytes, key: str) -> None:
         with self._cond:
@@ -72,7 +73,7 @@ class _Inbox:
             if len(q) >= self._depth[stream]:
                 _, old, _ = q.popleft()
                 self.skipped[stream] += 1
-                self.overwritten.append((stream, old))
+                self.overwritten.append((stream, _peek_header(old)))
             q.append((next(self._seq), payload, key))
             self._cond.notify()
 
@@ -263,8 +264,7 @@ class Service:
     def _report_skipped(self) -> None:
         """A frame a newer one overwrote in the inbox is given up with a reason, never silently."""
         while self._inbox.overwritten:
-            stream, payload = self._inbox.overwritten.popleft()
-            header = _peek_header(payload)
+            stream, header = self._inbox.overwritten.popleft()
             if header is None:  # garbage: counted as skipped; it never had a frame identity
                 continue
             self.publish("dropped", m.FrameDropped(header=header, stage=self.name,

@@ -62,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
     from services.camera.laf import LafDataset
     from services.eval.runner import Evaluation, run_frames, write_report
     from services.fusion.config import FusionConfig
-    from services.fusion.pipeline import METHODS, Pipeline
+    from services.fusion.pipeline import METHODS, PROB_VARIANTS, Pipeline
 
     root = pathlib.Path(args.data)
     if not root.is_dir():
@@ -79,10 +79,11 @@ def run(args: argparse.Namespace) -> int:
 
     fusion = FusionConfig() if args.p_thresh is None else FusionConfig(p_thresh=args.p_thresh)
     try:
-        pipe = Pipeline.build(args.model, fusion_cfg=fusion, threads=args.threads, processing_width=args.width)
+        pipe = Pipeline.build(args.model, fusion_cfg=fusion, threads=args.threads, processing_width=args.width,
+                              prob_variants=PROB_VARIANTS)
     except (ValueError, OSError) as exc:
         raise SystemExit(f"lostcargo eval: {exc}") from None
-    available = list(METHODS) + list(pipe.extra)
+    available = list(METHODS) + list(pipe.variants) + list(pipe.extra)
     methods = parse_methods(args.methods, available)
 
     evaluation = Evaluation(methods, fusion_prior=fusion.p_prior, fusion_thresh=fusion.p_thresh)

@@ -32,6 +32,7 @@ METHOD_INFO = {
     "fusion-and": ("Fusion-AND", True, True),
     "fusion-or": ("Fusion-OR", True, True),
     "fusion-prob": ("Fusion-Prob", True, True),
+    "fusion-prob-shrink": ("Fusion-Prob, prior to neutral (ours)", True, True),
 }
 # the paper's Table I: detection rate %, FP per frame, % frames with FP
 PAPER_TABLE = {
@@ -131,9 +132,10 @@ def table_markdown(metrics: dict) -> str:
         if name not in metrics["methods"]:
             continue
         s = metrics["methods"][name]
-        p = PAPER_TABLE[name]
+        p = PAPER_TABLE.get(name)
+        paper = f"{p[0]:.1f} | {p[1]:.3f} | {p[2]:.1f}" if p else "– | – | –"
         rows.append(f"| {label} | {tick[geom]} | {tick[sem]} | {100 * s['detection_rate']:.1f} | "
-                    f"{s['fp_per_frame']:.3f} | {100 * s['frames_with_fp']:.1f} | {p[0]:.1f} | {p[1]:.3f} | {p[2]:.1f} |")
+                    f"{s['fp_per_frame']:.3f} | {100 * s['frames_with_fp']:.1f} | {paper} |")
     for name, s in metrics["methods"].items():  # any method the paper does not have
         if name not in METHOD_INFO:
             rows.append(f"| {name} | | | {100 * s['detection_rate']:.1f} | {s['fp_per_frame']:.3f} | "

@@ -25,6 +25,9 @@ from services.fusion.frame import rescale
 from services.uon.inference import probs_at
 
 METHODS = ("fpht", "uon", "fusion-and", "fusion-or", "fusion-prob")
+# Fusion-Prob with the clustering prior pulling FPHT's cue towards neutral instead of towards
+# "free space" (FusionConfig.fpht_prior_mode); evaluated beside the paper's reading
+PROB_VARIANTS = {"fusion-prob-shrink": {"fpht_prior_mode": "shrink"}}
 
 
 @dataclass
@@ -57,30 +60,35 @@ class Pipeline:
     * ``uon_stixels(probs, disparity, camera_proc) -> columns``
     * ``fpht(left, right, disparity, camera_proc) -> columns``
     * ``extra``: further baselines ``name -> fn(left, right, disparity, camera_proc, probs) -> columns``
+
+    ``prob_variants`` (name → FusionConfig field overrides) adds Fusion-Prob results scored with
+    other settings from the same candidates (cheap: the detectors run once).
     """
 
     def __init__(self, stereo: Callable, uon: Callable | None, uon_stixels: Callable | None,
                  fpht: Callable | None, fusion: FusionConfig | None = None,
-                 extra: dict[str, Callable] | None = None) -> None:
+                 extra: dict[str, Callable] | None = None, prob_variants: dict[str, dict] | None = None) -> None:
         self.stereo = stereo
         self.uon = uon
         self.uon_stixels = uon_stixels
         self.fpht = fpht
         self.fusion = fusion or FusionConfig()
         self.extra = dict(extra or {})
+        self.variants = {name: FusionConfig.model_validate({**self.fusion.model_dump(), **over})
+                         for name, over in (prob_variants or {}).items()}
 
     @classmethod
     def build(cls, model_path: str | None = None, *, stereo_cfg=None, uon_cfg=None, fpht_cfg=None,
               fusion_cfg: FusionConfig | None = None, threads: int | None = None,
               providers: list[str] | None = None, baselines: bool = True,
-              processing_width: int | None = None) -> "Pipeline":
+              processing_width: int | None = None, prob_variants: dict[str, dict] | None = None) -> "Pipeline":
         """The pipeline of the real services (imports here: onnxruntime is slow to import).
 
         ``processing_width`` overrides the stereo and UON configs' widths (one grid for both).
         """
         from services.fusion.channels import build_channels
 
-        return cls(fusion=fusion_cfg, **build_channels(model_path, stereo_cfg=stereo_cfg, uon_cfg=uon_cfg,
+        return cls(fusion=fusion_cfg, prob_variants=prob_variants, **build_channels(model_path, stereo_cfg=stereo_cfg, uon_cfg=uon_cfg,
                                                       fpht_cfg=fpht_cfg, threads=threads, providers=providers,
                                                       baselines=baselines, processing_width=processing_width))
 
@@ -119,6 +127,9 @@ class Pipeline:
 
         methods = {"fpht": fpht_cols, "uon": uon_cols, "fusion-and": f_and, "fusion-or": f_or,
                    "fusion-prob": f_prob}
+        for name, vcfg in self.variants.items():
+            methods[name] = core.above_threshold(core.score_candidates(f_or, probs, disparity, cam, vcfg),
+                                                 vcfg.p_thresh)
         for name, fn in self.extra.items():
             t0 = time.perf_counter()
             methods[name] = fn(left, right, disparity, cam, probs)

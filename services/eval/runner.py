@@ -176,9 +176,9 @@ def write_plots(metrics: dict, out: Path) -> list[Path]:
     series = []
     for name in methods:
         bins = metrics["methods"][name]["by_height_px"]
-        x = [b["max_px"] if b["max_px"] is not None else b["min_px"] * 1.5 for b in bins]
-        series.append(Series(name, x, [_rate_or_none(b["detection_rate_cumulative"]) for b in bins], markers=True))
-    img = line_chart(series, "object height in the image [px] (integrated up to)", "detection rate",
+        x = [b["min_px"] for b in bins]
+        series.append(Series(name, x, [_rate_or_none(b["detection_rate_from"]) for b in bins], markers=True))
+    img = line_chart(series, "object height in the image [px] (objects at least this tall)", "detection rate",
                      title="Fig. 5: integrated detection rate over height/distance", x_range=(0, 100),
                      y_range=(0, 1), size=(860, 520))
     paths.append(out / "fig5_detection_rate_over_height.png")

@@ -44,14 +44,18 @@ def _binned(values: np.ndarray, hits: np.ndarray, edges, unit: str) -> list[dict
         sel = (values >= lo) & (values < hi)
         n = int(sel.sum())
         cum = values < hi
+        above = values >= lo
         out.append({
             f"min_{unit}": float(lo),
             f"max_{unit}": _json_float(hi),
             "objects": n,
             "detection_rate": float(hits[sel].mean()) if n else None,
-            # integrated (cumulative) rate: every object up to the bin's upper edge (Fig. 4 solid curve)
+            # integrated rates: every object up to the bin's upper edge (Fig. 4 solid curve) and every
+            # object from the bin's lower edge on (Fig. 5: "objects beyond 20 px")
             "objects_cumulative": int(cum.sum()),
             "detection_rate_cumulative": float(hits[cum].mean()) if cum.any() else None,
+            "objects_from": int(above.sum()),
+            "detection_rate_from": float(hits[above].mean()) if above.any() else None,
         })
     return out
 

@@ -34,7 +34,7 @@ class FphtConfig(BaseModel):
     slant_scale: float = Field(1.0, ge=0.0, le=3.0,
                                description="free-space slant = slant_scale · B/H (1 = the flat road's)")
     interleave: bool = Field(True, description="test odd grid columns only beside even-column candidates "
-                                               "(about half the work; see detector.test_patches)")
+                                               "(about half the work; see detector.evaluate_patches)")
     presmooth_sigma_px: float = Field(1.0, ge=0, le=4, description="Gaussian blur of both images before matching, px")
     second_stage: bool = Field(True, description="run the 1/4 px second stage on candidate patches")
     refine_margin: float | None = Field(
@@ -50,6 +50,8 @@ class FphtConfig(BaseModel):
     free_inclination_samples: int = Field(3, ge=1, le=9, description="inclinations tried, evenly spaced")
     max_fit_ratio: float = Field(2.0, gt=0, le=1e6,
                                  description="obstacle points need SSD_o / (n·σ_r²) at most this (the plane fits)")
+    min_sgm_valid_share: float = Field(0.5, ge=0, le=1,
+                                       description="obstacle points need SGM values on this share of the patch")
     gamma: float = Field(9.0, ge=-1000.0, le=10000.0,
                          description="decision threshold on T = (SSD_f - SSD_o)/σ_r²; obstacle where T > gamma")
     noise_sigma: float | None = Field(None, gt=0, le=64,

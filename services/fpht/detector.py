@@ -16,7 +16,7 @@ from services.common.geometry import depth_m, horizon_row, metric_height_m, road
 from services.common.stixels import make_columns
 from services.fpht.clusters import label_clusters
 from services.fpht.config import FphtConfig
-from services.fpht.hypotheses import Grid, PatchStats, make_grid, patch_statistics, prepare
+from services.fpht.hypotheses import Grid, PatchStats, integral_sums, make_grid, patch_statistics, prepare
 from services.stereo.sgm import pair_to_grey, resize_to
 
 
@@ -26,15 +26,17 @@ def initial_disparity(disparity: np.ndarray, grid: Grid, camera: CameraModel, mi
     top = int(grid.v_s.min(initial=0))
     d = disparity[top:]
     valid = d > 0
-    # integral images of the rows the grid covers; patch sums from four corners each
-    ii_d = cv2.integral(np.where(valid, d, 0.0).astype(np.float32), sdepth=cv2.CV_64F)
-    ii_n = cv2.integral(valid.astype(np.uint8))
-    v0, u0 = (grid.v_s - top)[:, None], grid.u_s[None, :]
-    dsum = ii_d[v0 + P, u0 + P] - ii_d[v0, u0 + P] - ii_d[v0 + P, u0] + ii_d[v0, u0]
-    n = ii_n[v0 + P, u0 + P] - ii_n[v0, u0 + P] - ii_n[v0 + P, u0] + ii_n[v0, u0]
+    dsum = integral_sums(cv2.integral(np.where(valid, d, 0.0).astype(np.float32), sdepth=cv2.CV_64F), grid, top)
+    n = integral_sums(cv2.integral(valid.astype(np.uint8)), grid, top)
     road = np.maximum(road_disparity(grid.v_c, camera), 0.0).astype(np.float32)[:, None]
     ok = n >= max(min_valid * P * P, 1.0)
     return np.where(ok, dsum / np.maximum(n, 1), road).astype(np.float32)
+
+
+def sgm_valid_share(disparity: np.ndarray, grid: Grid) -> np.ndarray:
+    """(Gi, Gj): share of each patch where SGM has a value (its left-right check passed)."""
+    top = int(grid.v_s.min(initial=0))
+    return integral_sums(cv2.integral((disparity[top:] > 0).astype(np.uint8)), grid, top) / float(grid.size ** 2)
 
 
 def inclined_slants(camera: CameraModel, max_inclination_rad: float, samples: int):
@@ -90,7 +92,7 @@ def _refine_above(cfg: FphtConfig) -> float | None:
     return None if cfg.refine_margin is None else cfg.gamma - cfg.refine_margin
 
 
-def test_patches(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, camera: CameraModel,
+def evaluate_patches(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, camera: CameraModel,
                  cfg: FphtConfig) -> tuple[Grid, PatchStats]:
     """Grid and per-patch statistics for grey float32 images already at the disparity's size.
 
@@ -122,15 +124,16 @@ def test_patches(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, cam
     _put(out, st_even, slice(None), slice(None, None, 2))
     margin = cfg.refine_margin if cfg.refine_margin is not None else 0.0
     cand = st_even.valid & (st_even.t > cfg.gamma - margin)
+    # one pass over the odd columns beside candidates in the rows with candidates (splitting it
+    # into bands of rows tests fewer patches but measured slower: each call has fixed costs)
     rows = np.flatnonzero(cand.any(axis=1))
-    if len(rows):
-        ce = np.flatnonzero(cand.any(axis=0))  # even-column indices with a candidate
-        odd = np.union1d(2 * ce - 1, 2 * ce + 1)
-        odd = odd[(odd >= 0) & (odd < len(grid.u_s))]
-        if len(odd):
-            sub = Grid(grid.v_s[rows], grid.u_s[odd], grid.size)
-            st_odd = patch_statistics(left, right, sub, alpha0[np.ix_(rows, odd)], slant, **kw)
-            _put(out, st_odd, rows, odd)
+    ce = np.flatnonzero(cand.any(axis=0))  # even-column indices with a candidate
+    odd = np.union1d(2 * ce - 1, 2 * ce + 1)
+    odd = odd[(odd >= 0) & (odd < len(grid.u_s))]
+    if len(rows) and len(odd):
+        st_odd = patch_statistics(left, right, Grid(grid.v_s[rows], grid.u_s[odd], grid.size),
+                                  alpha0[np.ix_(rows, odd)], slant, **kw)
+        _put(out, st_odd, rows, odd)
     return grid, out
 
 
@@ -278,8 +281,12 @@ def detect(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, camera: C
         raise ValueError(f"disparity {disparity.shape} does not match the camera "
                          f"{(camera.height, camera.width)}; pass the camera at processing resolution")
     gl, gr = prepare_images(left, right, disparity.shape)
-    grid, stats = test_patches(gl, gr, disparity, camera, cfg)
+    grid, stats = evaluate_patches(gl, gr, disparity, camera, cfg)
     if len(grid.v_s) == 0 or len(grid.u_s) == 0:
         return make_columns(0)
     points = obstacle_points(stats, cfg)
+    if cfg.min_sgm_valid_share > 0:
+        # where SGM's left-right check fails the right camera mostly sees something else
+        # (occlusion beside a nearer surface): two bad fits, no decision
+        points &= sgm_valid_share(disparity, grid) >= cfg.min_sgm_valid_share
     return stixels_from_points(points, stats, grid, camera, cfg, disparity.shape, disparity)

@@ -6,13 +6,15 @@ Model (services/fpht/MODEL.md has the derivation). For a patch with rows v and c
 * obstacle   ``H_o``: d(u, v) = α_o (fronto-parallel).
 
 For each hypothesis α is searched on the intensities: the right image is resampled along the
-hypothesis (one ``cv2.remap`` for all patches and all offsets), every candidate's residual is
-taken after removing gain and offset of the right patch (normalised cross correlation), and the
-best 1-px candidate is refined by a parabola. The residual in left-image grey levels is
-``SSD = 2·‖L_c‖²·(1 − ρ)``; its noise variance per pixel is σ_r² = 2σ² (both images add noise σ).
-The test statistic is ``T = (SSD_f − SSD_o) / σ_r²``, twice the log generalised likelihood ratio
-of obstacle over free space; ``llr = −T/2 = log L_f − log L_o`` (negative for obstacles, so the
-paper's eq. 4, p = 1/(1 + exp(llr)), is high for obstacles).
+hypothesis (gathers from a stack of sub-pixel shifted copies, all patches and offsets at once),
+every candidate's residual is taken after removing gain and offset of the right patch
+(normalised cross correlation), the best 1 px candidate is refined by a parabola, and candidate
+patches get a second 1/4 px stage. The residual in left-image grey levels is
+``SSD = 2·‖L_c‖²·(1 − ρ)``; its variance per pixel is σ_r² = 2σ² + (m·∂L/∂u)² (both images add
+noise σ; m is the disparity error a planar model leaves). The test statistic is
+``T = (SSD_f − SSD_o) / σ_r²``, twice the log generalised likelihood ratio of obstacle over free
+space; ``llr = −T/2 = log L_f − log L_o`` (negative for obstacles, so the paper's eq. 4,
+p = 1/(1 + exp(llr)), is high for obstacles).
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-_INTERP = {"linear": cv2.INTER_LINEAR, "cubic": cv2.INTER_CUBIC}
+INTERPOLATIONS = ("linear", "cubic")
 
 
 @dataclass(frozen=True)
@@ -77,9 +79,8 @@ def _hgrad2(img: np.ndarray, top: int) -> np.ndarray:
     return g * g
 
 
-def _patch_sums(values: np.ndarray, grid: Grid, top: int) -> np.ndarray:
-    """(Gi, Gj) sums of ``values`` (rows from ``top``) over every patch, from one integral image."""
-    ii = cv2.integral(np.ascontiguousarray(values, np.float32), sdepth=cv2.CV_64F)
+def integral_sums(ii: np.ndarray, grid: Grid, top: int) -> np.ndarray:
+    """(Gi, Gj) sums over every patch from an integral image whose row 0 is image row ``top``."""
     P = grid.size
     v0, u0 = (grid.v_s - top)[:, None], grid.u_s[None, :]
     return (ii[v0 + P, u0 + P] - ii[v0, u0 + P] - ii[v0 + P, u0] + ii[v0, u0]).astype(np.float32)
@@ -139,8 +140,8 @@ class PhaseStack:
 
 def phase_stack(right: np.ndarray, row0: int, phases: int = 8, interpolation: str = "cubic") -> PhaseStack:
     """Build the phase images of ``right`` for rows row0 … end."""
-    if interpolation not in _INTERP:
-        raise ValueError(f"interpolation must be one of {sorted(_INTERP)}, got {interpolation!r}")
+    if interpolation not in INTERPOLATIONS:
+        raise ValueError(f"interpolation must be one of {INTERPOLATIONS}, got {interpolation!r}")
     src = np.ascontiguousarray(right[row0:], np.float32)
     out = np.empty((phases,) + src.shape, np.float32)
     for q in range(phases):
@@ -307,6 +308,7 @@ class Prepared:
     left: np.ndarray
     stack: PhaseStack
     sigma: float
+    grad2_integral: np.ndarray  # integral image of (∂L/∂u)² of the blurred left, rows stack.row0 … end
 
 
 def prepare(left: np.ndarray, right: np.ndarray, top: int, *, presmooth_sigma: float = 0.0, phases: int = 8,
@@ -321,7 +323,8 @@ def prepare(left: np.ndarray, right: np.ndarray, top: int, *, presmooth_sigma: f
         left, right = left.copy(), right.copy()
         for img in (left, right):
             img[top:] = cv2.GaussianBlur(img[top:], (0, 0), presmooth_sigma, borderType=cv2.BORDER_REPLICATE)
-    return Prepared(left=left, stack=phase_stack(right, top, phases, interpolation), sigma=sigma)
+    ii = cv2.integral(_hgrad2(left, top), sdepth=cv2.CV_64F)
+    return Prepared(left=left, stack=phase_stack(right, top, phases, interpolation), sigma=sigma, grad2_integral=ii)
 
 
 def patch_statistics(left: np.ndarray, right: np.ndarray, grid: Grid, alpha0: np.ndarray, slant: float,
@@ -385,7 +388,7 @@ def patch_statistics(left: np.ndarray, right: np.ndarray, grid: Grid, alpha0: np
         inside_all &= inside
     # residual variance per pixel: sensor noise of both images plus the intensity error a
     # disparity model error of model_sigma_px causes on this patch's horizontal gradients
-    grad2 = _patch_sums(_hgrad2(left, int(grid.v_s.min(initial=0))), grid, int(grid.v_s.min(initial=0))) / float(P * P)
+    grad2 = integral_sums(prepared.grad2_integral, grid, stack.row0) / float(P * P)
     sig2 = np.float32(sigma * sigma)
     sigma_r2 = 2.0 * sig2 + model_sigma_px ** 2 * grad2
     textured = energy / (P * P) >= min_texture_snr * sig2

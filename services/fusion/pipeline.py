@@ -88,9 +88,10 @@ class Pipeline:
         """
         from services.fusion.channels import build_channels
 
-        return cls(fusion=fusion_cfg, prob_variants=prob_variants, **build_channels(model_path, stereo_cfg=stereo_cfg, uon_cfg=uon_cfg,
-                                                      fpht_cfg=fpht_cfg, threads=threads, providers=providers,
-                                                      baselines=baselines, processing_width=processing_width))
+        channels = build_channels(model_path, stereo_cfg=stereo_cfg, uon_cfg=uon_cfg, fpht_cfg=fpht_cfg,
+                                  threads=threads, providers=providers, baselines=baselines,
+                                  processing_width=processing_width)
+        return cls(fusion=fusion_cfg, prob_variants=prob_variants, **channels)
 
     def run(self, left: np.ndarray, right: np.ndarray, camera: CameraModel) -> PipelineResult:
         """Detect on one rectified pair; ``camera`` describes the input images."""

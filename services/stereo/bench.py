@@ -6,6 +6,7 @@ import os
 import time
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 DEFAULT_DATA = "data/synth"
@@ -43,9 +44,10 @@ def bench_frames(frames: int, data: str | None = None, width: int = 1024):
 def bench_stereo(frames: int = 20, data: str | None = None) -> dict:
     """Median SGM time at 1024×512 over ``frames`` frames, bad-3 and mean error on valid ground truth.
 
-    Accuracy counts the rows SGM matches (below the horizon margin, see StereoConfig); bad-3 is
-    the share of valid-ground-truth pixels with |error| > 3 px or no SGM value, mean error the
-    mean |error| where both are valid.
+    Accuracy counts the rows SGM matches (below the horizon margin, see StereoConfig). bad3_pct
+    is the share of valid-ground-truth pixels with |error| > 3 px or no SGM value;
+    bad3_where_valid_pct the share with |error| > 3 px among pixels where SGM has a value;
+    mean_abs_err_px the mean |error| where both are valid.
     """
     from services.stereo.config import StereoConfig
     from services.stereo.sgm import compute_disparity, first_row, make_matcher
@@ -54,11 +56,12 @@ def bench_stereo(frames: int = 20, data: str | None = None) -> dict:
     matcher = make_matcher(cfg)
     pairs, source = bench_frames(frames, data)
     compute_disparity(pairs[0][0], pairs[0][1], pairs[0][2], cfg, matcher)  # warm-up (allocations)
-    ms, bad, holes, n_gt, abs_err, n_both, road_err = [], 0, 0, 0, 0.0, 0, []
+    cpu, ms, bad, holes, n_gt, abs_err, n_both, road_err, bad_both = [], [], 0, 0, 0, 0.0, 0, [], 0
     for left, right, cam, gt, labels in pairs:
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         disp, pcam = compute_disparity(left, right, cam, cfg, matcher)
         ms.append((time.perf_counter() - t0) * 1e3)
+        cpu.append((time.process_time() - c0) * 1e3)
         rows = slice(first_row(pcam, cfg), None)
         g, d, lab = gt[rows], disp[rows], labels[rows]
         valid = g > 0
@@ -67,6 +70,7 @@ def bench_stereo(frames: int = 20, data: str | None = None) -> dict:
         n_gt += int(valid.sum())
         holes += int((valid & (d <= 0)).sum())
         bad += int((valid & ((d <= 0) | (err > 3))).sum())
+        bad_both += int((both & (err > 3)).sum())
         abs_err += float(err[both].sum())
         n_both += int(both.sum())
         road_err.append(float(np.median(err[both & (lab == 1)])) if (both & (lab == 1)).any() else np.nan)
@@ -78,8 +82,12 @@ def bench_stereo(frames: int = 20, data: str | None = None) -> dict:
         "num_disparities": cfg.num_disparities,
         "sgm_median_ms": round(float(np.median(ms)), 2),
         "sgm_p90_ms": round(float(np.percentile(ms, 90)), 2),
+        "sgm_median_cpu_ms": round(float(np.median(cpu)), 2),  # all OpenCV threads together
+        "opencv_threads": cv2.getNumThreads(),
+        "load_avg_1m": round(os.getloadavg()[0], 2),
         "bad3_pct": round(100.0 * bad / max(n_gt, 1), 2),
-        "no_value_pct": round(100.0 * holes / max(n_gt, 1), 2),
+        "no_value_pct": round(100.0 * holes / max(n_gt, 1), 2),  # incl. the num_disparities-wide left border
+        "bad3_where_valid_pct": round(100.0 * bad_both / max(n_both, 1), 2),
         "mean_abs_err_px": round(abs_err / max(n_both, 1), 3),
         "road_median_abs_err_px": round(float(np.nanmedian(road_err)), 3),
     }

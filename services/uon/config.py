@@ -52,6 +52,9 @@ class UonConfig(BaseModel):
                                      description="share of obstacle pixels in a stixel row that makes it obstacle "
                                                  "(0.5 = the paper's median)")
     min_rows: int = Field(1, ge=1, le=256, description="shortest UON stixel kept, rows at input_width")
+    min_confidence: float = Field(0.0, ge=0.0, le=1.0,
+                                  description="UON stixels whose mean p(obstacle) is lower are dropped "
+                                              "(0 = the paper's argmax-only rule)")
     publish_heatmap: bool = Field(True, description="publish uon.heatmap (fusion needs it)")
     disparity_wait_ms: float = Field(150.0, ge=0.0, le=5000.0,
                                      description="how long a frame waits for its disparity before its stixels "

@@ -45,6 +45,20 @@ def disparity_on_grid(disparity: np.ndarray, shape: tuple[int, int]) -> np.ndarr
     return out * np.float32(s)
 
 
+def stixels_on_grid(probs: np.ndarray, disparity: np.ndarray | None, camera: CameraModel,
+                    cfg: UonConfig) -> dict[str, np.ndarray]:
+    """UON stixels on the grid of ``probs`` (e.g. the disparity's), every setting from ``cfg``.
+
+    ``cfg.stixel_width`` and ``cfg.min_rows`` are given at ``cfg.input_width``; they are carried
+    to this grid's width. ``camera`` is the rig at this grid. Output stays in this grid's pixels.
+    """
+    w = probs.shape[2]
+    s = w / cfg.input_width
+    return uon_stixels(argmax3(probs), disparity, camera, max(1, int(round(cfg.stixel_width * s))), probs,
+                       obstacle_fraction=cfg.obstacle_fraction, min_rows=max(1, int(round(cfg.min_rows * s))),
+                       min_confidence=cfg.min_confidence)
+
+
 def stixels_from_probs(probs: np.ndarray, camera: CameraModel, cfg: UonConfig,
                        disparity: np.ndarray | None = None) -> tuple[dict[str, np.ndarray], CameraModel]:
     """UON stixels of a heat map at processing size, returned in input image pixels.
@@ -62,7 +76,8 @@ def stixels_from_probs(probs: np.ndarray, camera: CameraModel, cfg: UonConfig,
     disp = disparity_on_grid(disparity, (h, w)) if disparity is not None else None
     argmax = argmax3(probs)
     cols = uon_stixels(argmax, disp, cam_p, cfg.stixel_width, probs,
-                       obstacle_fraction=cfg.obstacle_fraction, min_rows=cfg.min_rows)
+                       obstacle_fraction=cfg.obstacle_fraction, min_rows=cfg.min_rows,
+                       min_confidence=cfg.min_confidence)
     return scale_columns(cols, camera.width / w), cam_p
 
 

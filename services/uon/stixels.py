@@ -17,7 +17,7 @@ import numpy as np
 
 from proto.messages import CHANNEL_UON, CameraModel
 from services.common.geometry import depth_m, metric_height_m
-from services.common.stixels import make_columns
+from services.common.stixels import make_columns, select
 from services.uon.labels import BACKGROUND, OBSTACLE
 
 
@@ -84,7 +84,8 @@ def aligned_obstacle(argmax: np.ndarray, stixel_width: int, obstacle_fraction: f
 
 def uon_stixels(argmax: np.ndarray, disparity: np.ndarray | None, camera: CameraModel | None,
                 stixel_width: int = 8, probs: np.ndarray | None = None, *,
-                obstacle_fraction: float = 0.5, min_rows: int = 1) -> dict[str, np.ndarray]:
+                obstacle_fraction: float = 0.5, min_rows: int = 1,
+                min_confidence: float = 0.0) -> dict[str, np.ndarray]:
     """UON stixel columns on the grid of ``argmax``.
 
     Args:
@@ -97,6 +98,8 @@ def uon_stixels(argmax: np.ndarray, disparity: np.ndarray | None, camera: Camera
         obstacle_fraction: share of obstacle pixels in a stixel row that makes the row obstacle
             (0.5 is the median of the paper; lower keeps obstacles narrower than half a stixel).
         min_rows: shortest stixel kept, in rows.
+        min_confidence: stixels whose ``confidence`` (below) is lower are dropped (0 keeps all,
+            as the paper's argmax-only rule does).
 
     Returns:
         stixel columns (:func:`services.common.stixels.make_columns`), pixel fields on this grid,
@@ -115,6 +118,8 @@ def uon_stixels(argmax: np.ndarray, disparity: np.ndarray | None, camera: Camera
         raise ValueError(f"stixel_width must be >= 1, got {stixel_width}")
     if not 0.0 < obstacle_fraction <= 1.0:
         raise ValueError(f"obstacle_fraction must be in (0, 1], got {obstacle_fraction}")
+    if not 0.0 <= min_confidence <= 1.0:
+        raise ValueError(f"min_confidence must be in [0, 1], got {min_confidence}")
     if disparity is not None:
         disparity = np.asarray(disparity)
         if disparity.shape != (h, w):
@@ -181,8 +186,11 @@ def uon_stixels(argmax: np.ndarray, disparity: np.ndarray | None, camera: Camera
         distance[has_d] = depth_m(disp_mean[has_d], camera)
         height[has_d] = metric_height_m(v1[has_d] - v0[has_d], disp_mean[has_d], camera)
 
-    return make_columns(
+    cols = make_columns(
         n, u=col * sw, width=widths[col], v_top=v0, v_bottom=v1 - 1, disparity=disp_mean,
         distance_m=distance, height_m=height, confidence=confidence, n_points=n_obst.round(),
         p_uon=p_uon, channels=np.full(n, CHANNEL_UON),
     )
+    if min_confidence > 0:
+        cols = select(cols, cols["confidence"] >= min_confidence)
+    return cols

@@ -76,6 +76,8 @@ def test_table_figures_over_two_frames():
     assert by[10.0]["objects"] == 2 and by[10.0]["detection_rate"] == 0.5
     assert by[40.0]["objects"] == 2 and by[40.0]["detection_rate"] == 1.0
     assert by[40.0]["detection_rate_cumulative"] == 0.75
+    assert by[40.0]["detection_rate_from"] == 1.0 and by[10.0]["detection_rate_from"] == 0.75
+    assert by[50.0]["objects_from"] == 0 and by[50.0]["detection_rate_from"] is None
     assert by[0.0]["detection_rate"] is None
 
 

@@ -93,3 +93,15 @@ class TestGainOffsetInvariance:
         # a change of the geometry is not invisible: shifting the right image moves T
         shifted = patch_statistics(gl, np.roll(gr, 1, axis=1), grid, a0, road_slant(cam), **kw)
         assert not np.allclose(shifted.t, base.t, rtol=1e-2, atol=0.25)
+
+
+class TestConfig:
+    @pytest.mark.parametrize("kw", [dict(stride_u_px=12), dict(min_distance_m=50, max_distance_m=40),
+                                    dict(interpolation="nearest"), dict(gamma_threshold=3)])
+    def test_bad_configs_are_refused(self, kw):
+        from pydantic import ValidationError
+
+        from services.fpht.config import FphtConfig
+
+        with pytest.raises(ValidationError):
+            FphtConfig(**kw)

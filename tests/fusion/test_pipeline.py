@@ -27,7 +27,7 @@ def scene():
     return render(spec, cam, noise_sigma=1.0, seed=0)
 
 
-def oracle_pipeline(scene, processing_width, with_fpht=True):
+def oracle_pipeline(scene, processing_width, with_fpht=True, prob_variants=None):
     stereo_cfg = StereoConfig(processing_width=processing_width, num_disparities=48)
 
     def uon(left):  # probabilities from the labels at the input size: 0.9 on the true class
@@ -42,6 +42,7 @@ def oracle_pipeline(scene, processing_width, with_fpht=True):
         uon=uon,
         uon_stixels=lambda p, d, c: uon_stixels(p.argmax(0).astype(np.uint8), d, c, 4, p),
         fpht=(lambda l, r, d, c: fpht_detect(l, r, d, c, FphtConfig(stixel_width_px=4))) if with_fpht else None,
+        prob_variants=prob_variants,
     )
 
 
@@ -74,7 +75,9 @@ def test_every_method_in_input_pixels_at_any_processing_width(scene, processing_
 
 @pytest.mark.parametrize("processing_width", [512, 256])
 def test_fusion_prob_keeps_a_confident_uon_obstacle(scene, processing_width):
-    res = oracle_pipeline(scene, processing_width, with_fpht=False).run(scene.left, scene.right, scene.camera)
+    res = oracle_pipeline(scene, processing_width, with_fpht=False,
+                          prob_variants={"everything": {"p_thresh": 0.0}}).run(scene.left, scene.right, scene.camera)
+    assert len(res.methods_proc["everything"]["u"]) == len(res.methods_proc["fusion-or"]["u"])
     m = match_frame(res.methods["fusion-prob"], scene.labels, scene.instances, ignore_band_px(scene.camera.fx))
     assert m.detected == instance_ids(scene)
     assert np.all(res.methods["fusion-prob"]["p_fpht"] == 0.5)  # no FPHT channel: neutral

@@ -47,7 +47,7 @@ def test_node_publishes_disparity_keyed_by_frame_id_at_processing_resolution():
     assert out.disparity.dtype == np.float32 and out.disparity.min() >= 0
 
 
-def test_node_refuses_nothing_valid_and_rebuilds_its_matcher_on_config():
+def test_node_rebuilds_its_matcher_on_config():
     node = StereoNode(RecordingSession(), config=StereoConfig())
     node.setup()
     old = node.matcher

@@ -63,6 +63,8 @@ class TestOneBlob:
         cols = uon_stixels(a, None, None, 8, probs)
         assert cols["confidence"][0] == pytest.approx(0.6)
         assert cols["p_uon"][0] == pytest.approx(0.9)
+        assert len(uon_stixels(a, None, None, 8, probs, min_confidence=0.55)["u"]) == 1
+        assert len(uon_stixels(a, None, None, 8, probs, min_confidence=0.65)["u"]) == 0
 
 
 class TestTwoBlobsOneColumn:

@@ -1,0 +1,73 @@
+"""Quick evaluation and the stixel-setting sweep on hand-made frames with known answers."""
+
+import numpy as np
+import pytest
+
+from services.camera.laf import FrameRef, write_frame
+from services.common.geometry import LAF_CAMERA_2048
+from services.uon.evaluate import evaluate, sweep
+from services.uon.metrics import PixelMetrics, object_counts
+
+W, H = 256, 128
+CAM = LAF_CAMERA_2048.scaled(W)
+
+
+@pytest.fixture(scope="module")
+def folder(tmp_path_factory):
+    """Two frames: a red block obstacle (instance 2001) on a grey road, and one with a red block
+    *labelled* free space (a painted patch the colour oracle wrongly calls an obstacle)."""
+    root = tmp_path_factory.mktemp("laf")
+    for k in range(2):
+        img = np.zeros((H, W, 3), np.uint8)
+        img[64:] = 100
+        img[90:100, 64:80] = (255, 0, 0)
+        labels = np.zeros((H, W), np.uint8)
+        labels[64:] = 1
+        inst = np.zeros((H, W), np.int32)
+        if k == 0:
+            labels[90:100, 64:80] = 2
+            inst[90:100, 64:80] = 2001
+        disp = np.full((H, W), 4.0, np.float32)
+        write_frame(root, "test", FrameRef("hand", 0, k), left=img, right=img, camera=CAM, disparity=disp,
+                    labels=labels, instances=inst)
+    return root
+
+
+def test_evaluate_counts_detections_and_false_positives(folder, oracle_model):
+    res = evaluate(str(oracle_model), str(folder), "test", input_width=W, threads=1, progress=False)
+    assert res["frames"] == 2 and res["instances"] == 1
+    assert res["detection_rate"] == 1.0
+    assert res["fp_per_frame"] == 1.0  # two stixels (8 px each) on the 16 px painted patch, over 2 frames
+    assert res["frames_with_fp_pct"] == 50.0
+    assert res["iou_background"] == pytest.approx(1.0)
+
+
+def test_sweep_held_out_frames_only(folder, oracle_model):
+    rows = sweep(str(oracle_model), str(folder), "test", held_out_every=2, input_width=W, threads=1,
+                 min_confidence=(0.0,), min_rows=(1, 11), obstacle_fraction=(0.5,), progress=False)
+    assert [r["instances"] for r in rows] == [0, 0]  # only frame index 1 (the painted patch) is held out
+    # the patch is 10 rows tall: stixels of at least 11 rows leave nothing
+    assert rows[0]["fp_per_frame"] == 2.0 and rows[1]["fp_per_frame"] == 0.0
+
+
+def test_pixel_metrics_known_values():
+    pm = PixelMetrics()
+    classes = np.array([[0, 0, 1, 1]], np.uint8)
+    probs = np.zeros((3, 1, 4), np.float32)
+    probs[1] = [[0.1, 0.6, 0.9, 0.8]]
+    probs[0] = 1 - probs[1]
+    pm.add(probs, classes)
+    # ranking: 0.9 (obst), 0.8 (obst), 0.6 (free), 0.1 (free): perfect separation
+    assert pm.average_precision() == pytest.approx(1.0)
+    iou = pm.iou()
+    assert iou["free_space"] == pytest.approx(0.5) and iou["obstacle"] == pytest.approx(2 / 3)
+
+
+def test_object_counts_ignore_band():
+    classes = np.zeros((20, 40), np.uint8)
+    classes[10:14, 10:14] = 1
+    inst = np.zeros_like(classes, dtype=np.int32)
+    inst[10:14, 10:14] = 2001
+    cols = {"u": np.array([16]), "width": np.array([4]), "v_top": np.array([10]), "v_bottom": np.array([13])}
+    assert object_counts(cols, classes, inst, ignore_band_px=0)["false_positives"] == 1
+    assert object_counts(cols, classes, inst, ignore_band_px=6)["false_positives"] == 0  # next to the obstacle

@@ -1,0 +1,49 @@
+"""The UON channel on one frame: processing width, grids and pixel units."""
+
+import numpy as np
+import pytest
+
+from services.common.geometry import LAF_CAMERA_2048
+from services.uon.config import UonConfig
+from services.uon.inference import load_checked, probs_at
+from services.uon.pipeline import disparity_on_grid, run_uon, stixels_on_grid
+
+W, H = 256, 128
+CAM = LAF_CAMERA_2048.scaled(W)
+
+
+def scene():
+    img = np.zeros((H, W, 3), np.uint8)
+    img[64:] = 100
+    img[90:100, 64:80] = (255, 0, 0)
+    return img
+
+
+@pytest.fixture(scope="module")
+def model(oracle_model):
+    return load_checked(oracle_model, ["CPUExecutionProvider"], (1, 1))
+
+
+def test_run_uon_reports_input_pixels_at_any_processing_width(model):
+    for width in (128, 256, 512):
+        res = run_uon(model, scene(), CAM, UonConfig(input_width=width, stixel_width=8 * width // W),
+                      np.full((H, W), 5.0, np.float32))
+        assert res.probs.shape == (3, width // 2, width)
+        assert res.columns["u"].tolist() == [64, 72], width
+        assert res.columns["v_top"].min() == 90
+        assert res.columns["disparity"].tolist() == pytest.approx([5.0, 5.0], rel=1e-3)
+
+
+def test_stixels_on_grid_carry_the_stixel_width(model):
+    cfg = UonConfig(input_width=256, stixel_width=8)
+    probs = probs_at(model.predict(scene()), (256, 512))  # the disparity's grid, twice as wide
+    cols = stixels_on_grid(probs, np.full((256, 512), 10.0, np.float32), CAM.scaled(512), cfg)
+    assert cols["width"].tolist() == [16, 16] and cols["u"].tolist() == [128, 144]
+    assert cols["distance_m"][0] == pytest.approx(CAM.scaled(512).fx * CAM.baseline_m / 10.0)
+
+
+def test_disparity_on_grid_scales_values_and_keeps_invalid():
+    d = np.zeros((4, 8), np.float32)
+    d[:, 4:] = 6.0
+    out = disparity_on_grid(d, (8, 16))
+    assert out.shape == (8, 16) and set(np.unique(out).tolist()) == {0.0, 12.0}

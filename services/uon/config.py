@@ -48,13 +48,15 @@ class UonConfig(BaseModel):
                              description="width the left image is resized to for the network, px; the heat "
                                          "map is published at this width (HeatMap.input_width says the camera's)")
     stixel_width: int = Field(8, ge=1, le=64, description="stixel width at input_width, px")
-    obstacle_fraction: float = Field(0.5, gt=0.0, le=1.0,
+    obstacle_fraction: float = Field(0.75, gt=0.0, le=1.0,
                                      description="share of obstacle pixels in a stixel row that makes it obstacle "
-                                                 "(0.5 = the paper's median)")
+                                                 "(0.5 = the paper's median; 0.75 keeps stixels tight on small "
+                                                 "obstacles, chosen on held-out training frames, models/MODEL_CARD.md)")
     min_rows: int = Field(1, ge=1, le=256, description="shortest UON stixel kept, rows at input_width")
-    min_confidence: float = Field(0.0, ge=0.0, le=1.0,
+    min_confidence: float = Field(0.6, ge=0.0, le=1.0,
                                   description="UON stixels whose mean p(obstacle) is lower are dropped "
-                                              "(0 = the paper's argmax-only rule)")
+                                              "(0 = the paper's argmax-only rule; 0.6 chosen on held-out training "
+                                              "frames, models/MODEL_CARD.md)")
     publish_heatmap: bool = Field(True, description="publish uon.heatmap (fusion needs it)")
     disparity_wait_ms: float = Field(150.0, ge=0.0, le=5000.0,
                                      description="how long a frame waits for its disparity before its stixels "

@@ -66,7 +66,9 @@ def scale_columns(cols: dict[str, np.ndarray], sx: float) -> dict[str, np.ndarra
     out["u"] = u0.astype(np.int32)
     out["width"] = np.maximum(u1 - u0, 1).astype(np.int32)
     out["v_top"] = np.floor(cols["v_top"] * sx).astype(np.int32)
-    out["v_bottom"] = np.ceil(cols["v_bottom"] * sx).astype(np.int32)
+    # v_bottom is inclusive: the scaled stixel ends on the last row its source rows map to
+    out["v_bottom"] = np.maximum(np.ceil((cols["v_bottom"].astype(np.float64) + 1) * sx) - 1,
+                                 out["v_top"]).astype(np.int32)
     out["disparity"] = (cols["disparity"] * sx).astype(np.float32)
     return out
 

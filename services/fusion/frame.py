@@ -31,16 +31,6 @@ class NothingToFuse(Exception):
     """No detector output arrived for a frame; the message is the drop reason."""
 
 
-def rescale(cols: dict[str, np.ndarray], sx: float) -> dict[str, np.ndarray]:
-    """:func:`scale_columns` with ``v_bottom`` treated as inclusive: the scaled stixel covers exactly
-    the rows its source rows map to (``ceil((v_bottom + 1)·sx) - 1``), in both directions."""
-    out = scale_columns(cols, sx)
-    if sx != 1.0:
-        out["v_bottom"] = np.maximum(np.ceil((cols["v_bottom"].astype(np.float64) + 1) * sx) - 1,
-                                     out["v_top"]).astype(np.int32)
-    return out
-
-
 def columns_of(frame: m.StixelFrame) -> dict[str, np.ndarray]:
     return make_columns(len(frame), **{k: getattr(frame, k) for k in FIELDS})
 
@@ -90,7 +80,7 @@ def fuse_parts(parts: dict, missing: list[str], cfg: FusionConfig) -> m.StixelFr
     else:
         grid_w = in_w
     scale = (in_w / grid_w) if (in_w and grid_w) else 1.0
-    grid = rescale(cands, 1.0 / scale) if scale != 1.0 else cands
+    grid = scale_columns(cands, 1.0 / scale) if scale != 1.0 else cands
     scored = core.score_candidates(cands, probs, disparity, camera, cfg, grid_cols=grid)
     kept = core.above_threshold(scored, cfg.p_thresh)
     sw = max((parts[k].stixel_width for k in ("fpht", "uon") if k in parts), default=0)

@@ -18,10 +18,9 @@ from typing import Callable
 import numpy as np
 
 from proto.messages import CameraModel
-from services.common.stixels import make_columns
+from services.common.stixels import make_columns, scale_columns
 from services.fusion import core
 from services.fusion.config import FusionConfig
-from services.fusion.frame import rescale
 from services.uon.inference import probs_at
 
 METHODS = ("fpht", "uon", "fusion-and", "fusion-or", "fusion-prob")
@@ -43,11 +42,11 @@ class PipelineResult:
     @property
     def methods(self) -> dict[str, dict]:
         """Method → columns in input-image pixels."""
-        return {k: rescale(v, self.scale) for k, v in self.methods_proc.items()}
+        return {k: scale_columns(v, self.scale) for k, v in self.methods_proc.items()}
 
     @property
     def candidates(self) -> dict:
-        return rescale(self.candidates_proc, self.scale)
+        return scale_columns(self.candidates_proc, self.scale)
 
 
 class Pipeline:

@@ -73,9 +73,8 @@ def test_heatmap_at_once_and_stixels_with_distance_when_disparity_comes(node):
     assert not st.degraded and st.producer == "uon" and st.stixel_width == 8
     # in input pixels: columns 64..79 (two stixels of 8), rows 90..99
     assert st.u.tolist() == [64, 72] and st.width.tolist() == [8, 8]
-    # rows 45..49 at processing size; services.common.stixels.scale_columns maps the inclusive
-    # last row 49 to 98 (ceil(49·2)), not 99: accept both until it scales v_bottom + 1
-    assert st.v_top.min() == 90 and st.v_bottom.max() in (98, 99)
+    # rows 45..49 at processing size: the inclusive last row 49 covers input rows 98 and 99
+    assert st.v_top.min() == 90 and st.v_bottom.max() == 99
     # disparity 6 px at 512 wide = 3 px in input pixels (256 wide)
     assert st.disparity.tolist() == pytest.approx([3.0, 3.0], rel=1e-3)
     assert st.distance_m[0] == pytest.approx(CAM.fx * CAM.baseline_m / 3.0, rel=1e-3)

@@ -8,7 +8,6 @@ from __future__ import annotations
 import importlib.util
 import logging
 
-import numpy as np
 
 log = logging.getLogger(__name__)
 
@@ -23,7 +22,7 @@ def build_channels(model_path: str | None, *, stereo_cfg=None, uon_cfg=None, fph
     from services.stereo.sgm import compute_disparity, make_matcher
     from services.uon.config import UonConfig
     from services.uon.inference import UonModel
-    from services.uon.stixels import uon_stixels
+    from services.uon.pipeline import stixels_on_grid
 
     stereo_cfg = stereo_cfg or StereoConfig()
     uon_cfg = uon_cfg or UonConfig()
@@ -45,12 +44,7 @@ def build_channels(model_path: str | None, *, stereo_cfg=None, uon_cfg=None, fph
         return model.predict(left)
 
     def stixels_uon(probs, disparity, camera):
-        # stixel width and minimum rows are given at the network's width; carry them to this grid
-        s = probs.shape[2] / uon_cfg.input_width
-        sw = max(1, int(round(uon_cfg.stixel_width * s)))
-        rows = max(1, int(round(uon_cfg.min_rows * s)))
-        return uon_stixels(probs.argmax(axis=0).astype(np.uint8), disparity, camera, sw, probs,
-                           obstacle_fraction=uon_cfg.obstacle_fraction, min_rows=rows)
+        return stixels_on_grid(probs, disparity, camera, uon_cfg)
 
     def fpht(left, right, disparity, camera):
         return fpht_detect(left, right, disparity, camera, fpht_cfg)

@@ -23,21 +23,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _config(args: argparse.Namespace):
+    from services.common.service_command import load_config
     from services.stereo.config import StereoConfig
 
-    cfg: dict = {}
-    if args.config:
-        cfg = json.loads(pathlib.Path(args.config).read_text())
-    for item in args.set:
-        field, sep, value = item.partition("=")
-        if not sep:
-            raise SystemExit(f"--set expects FIELD=JSON, got {item!r}")
-        try:
-            cfg[field] = json.loads(value)
-        except json.JSONDecodeError:
-            cfg[field] = value
     try:
-        return StereoConfig.model_validate(cfg)
+        return StereoConfig.model_validate(load_config(args))
     except Exception as exc:  # pydantic's message names the field
         raise SystemExit(f"bad stereo config: {exc}") from None
 

@@ -5,29 +5,10 @@ import time
 import numpy as np
 
 from proto import messages as m
-from proto.schema import decode
 from services.fusion.config import FusionConfig
 from services.fusion.node import FusionNode
 from tests.fusion.test_frame import CAM_IN, IN_H, IN_W, messages
-
-
-class _Publisher:
-    def __init__(self, key, sink):
-        self.key, self.sink = key, sink
-
-    def put(self, payload):
-        self.sink.append((self.key, payload))
-
-
-class RecordingSession:
-    def __init__(self):
-        self.sent = []
-
-    def declare_publisher(self, key, **_):
-        return _Publisher(key, self.sent)
-
-    def of(self, suffix, cls):
-        return [decode(p, cls) for k, p in self.sent if k.endswith(suffix)]
+from tests.common.recording import RecordingSession
 
 
 def camera_frame(fid):

@@ -7,31 +7,12 @@ import numpy as np
 import pytest
 
 from proto import messages as m
-from proto.schema import decode
 from services.cli import main as cli_main
 from services.stereo.config import StereoConfig
 from services.stereo.encoding import decode_laf
 from services.stereo.node import StereoNode
 from tests.fpht import scenes
-
-
-class _Publisher:
-    def __init__(self, key, sink):
-        self.key, self.sink = key, sink
-
-    def put(self, payload):
-        self.sink.append((self.key, payload))
-
-
-class RecordingSession:
-    def __init__(self):
-        self.sent = []
-
-    def declare_publisher(self, key, **_):
-        return _Publisher(key, self.sent)
-
-    def of(self, suffix, cls):
-        return [decode(p, cls) for k, p in self.sent if k.endswith(suffix)]
+from tests.common.recording import RecordingSession
 
 
 def test_node_publishes_disparity_keyed_by_frame_id_at_processing_resolution():

@@ -6,32 +6,13 @@ import numpy as np
 import pytest
 
 from proto import messages as m
-from proto.schema import decode
 from services.common.geometry import LAF_CAMERA_2048
 from services.uon.config import UonConfig
 from services.uon.node import UonNode
+from tests.common.recording import RecordingSession
 
 W, H = 256, 128
 CAM = LAF_CAMERA_2048.scaled(W)
-
-
-class _Publisher:
-    def __init__(self, key, sink):
-        self.key, self.sink = key, sink
-
-    def put(self, payload):
-        self.sink.append((self.key, payload))
-
-
-class RecordingSession:
-    def __init__(self):
-        self.sent = []
-
-    def declare_publisher(self, key, **_):
-        return _Publisher(key, self.sent)
-
-    def of(self, suffix, cls):
-        return [decode(p, cls) for k, p in self.sent if k.endswith(suffix)]
 
 
 def scene():

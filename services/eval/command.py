@@ -7,6 +7,7 @@ the report folder gets metrics.json, table.md (Table I) and the plots of Figs. 4
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import pathlib
 import sys
@@ -29,7 +30,35 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--width", type=int, default=None,
                         help="processing width of SGM, UON and FPHT, px (default: the services' configs, 1024)")
     parser.add_argument("--p-thresh", type=float, default=None, help="Fusion-Prob threshold (default 0.7)")
+    parser.add_argument("--set", action="append", default=[], metavar="SERVICE.FIELD=JSON",
+                        help="config override for stereo, uon, fpht or fusion, e.g. --set uon.stixel_width=4 (repeatable)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def channel_configs(items: list[str], p_thresh: float | None) -> dict:
+    """``--set SERVICE.FIELD=JSON`` items → validated config models of the in-process channels."""
+    from services.fpht.config import FphtConfig
+    from services.fusion.config import FusionConfig
+    from services.stereo.config import StereoConfig
+    from services.uon.config import UonConfig
+
+    models = {"stereo": StereoConfig, "uon": UonConfig, "fpht": FphtConfig, "fusion": FusionConfig}
+    raw: dict[str, dict] = {name: {} for name in models}
+    if p_thresh is not None:
+        raw["fusion"]["p_thresh"] = p_thresh
+    for item in items:
+        target, sep, value = item.partition("=")
+        service, dot, field = target.partition(".")
+        if not sep or not dot or service not in models:
+            raise SystemExit(f"--set expects SERVICE.FIELD=JSON with SERVICE one of {', '.join(models)}, got {item!r}")
+        try:
+            raw[service][field] = json.loads(value)
+        except json.JSONDecodeError:
+            raw[service][field] = value
+    try:
+        return {name: models[name].model_validate(raw[name]) for name in models}
+    except ValueError as exc:  # pydantic names the field
+        raise SystemExit(f"lostcargo eval: invalid --set: {exc}") from None
 
 
 def parse_methods(raw: list[str] | None, available: list[str]) -> list[str]:
@@ -61,7 +90,6 @@ def run(args: argparse.Namespace) -> int:
 
     from services.camera.laf import LafDataset
     from services.eval.runner import Evaluation, run_frames, write_report
-    from services.fusion.config import FusionConfig
     from services.fusion.pipeline import METHODS, PROB_VARIANTS, Pipeline
 
     root = pathlib.Path(args.data)
@@ -77,9 +105,11 @@ def run(args: argparse.Namespace) -> int:
     if not refs:
         raise SystemExit(f"no frames in {root} split {args.split!r}")
 
-    fusion = FusionConfig() if args.p_thresh is None else FusionConfig(p_thresh=args.p_thresh)
+    cfgs = channel_configs(args.set, args.p_thresh)
+    fusion = cfgs["fusion"]
     try:
-        pipe = Pipeline.build(args.model, fusion_cfg=fusion, threads=args.threads, processing_width=args.width,
+        pipe = Pipeline.build(args.model, stereo_cfg=cfgs["stereo"], uon_cfg=cfgs["uon"], fpht_cfg=cfgs["fpht"],
+                              fusion_cfg=fusion, threads=args.threads, processing_width=args.width,
                               prob_variants=PROB_VARIANTS)
     except (ValueError, OSError) as exc:
         raise SystemExit(f"lostcargo eval: {exc}") from None

@@ -47,7 +47,7 @@ class UonConfig(BaseModel):
     input_width: int = Field(1024, ge=64, le=4096,
                              description="width the left image is resized to for the network, px; the heat "
                                          "map is published at this width (HeatMap.input_width says the camera's)")
-    stixel_width: int = Field(8, ge=1, le=64, description="stixel width at input_width, px")
+    stixel_width: int = Field(4, ge=1, le=64, description="stixel width at input_width, px (4: an 8 px stixel cannot be >50 % on an obstacle under 4 px wide)")
     obstacle_fraction: float = Field(0.75, gt=0.0, le=1.0,
                                      description="share of obstacle pixels in a stixel row that makes it obstacle "
                                                  "(0.5 = the paper's median; 0.75 keeps stixels tight on small "

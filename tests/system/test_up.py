@@ -51,16 +51,19 @@ def test_supervised_restarts_config_persistence_and_clean_stop(procs, tmp_path):
     assert up.patch("/config/fusion", {"p_thresh": 0.6}, auth=False).status_code == 401
 
     # kill -9 of a service: down within 2 s, restarted by the supervisor, counted in /status
+    # liveliness can show an instance before its first status message brings the pid
+    wait_for(lambda: [i for i in up.instances("stereo") if i.get("pid")], timeout=10, what="stereo's pid in /status")
     (stereo,) = up.instances("stereo")
     os.kill(stereo["pid"], signal.SIGKILL)
     t0 = time.monotonic()
     wait_for(lambda: not up.status()["services"]["stereo"]["up"], timeout=2.0, interval=0.05, what="stereo down")
     assert time.monotonic() - t0 < 2.0
-    wait_for(lambda: up.status()["services"]["stereo"]["restarts"] == 1 and up.instances("stereo"),
-             timeout=60, what="stereo restarted")
+    wait_for(lambda: up.status()["services"]["stereo"]["restarts"] == 1
+             and [i for i in up.instances("stereo") if i.get("pid")], timeout=60, what="stereo restarted")
     assert up.instances("stereo")[0]["pid"] != stereo["pid"]
 
     # kill -9 of the gateway: restarted, it serves the last accepted config from its store
+    wait_for(lambda: [i for i in up.instances("gateway") if i.get("pid")], timeout=10, what="gateway's pid")
     (gw,) = up.instances("gateway")
     os.kill(gw["pid"], signal.SIGKILL)
     wait_for(lambda: _gone(gw["pid"]), timeout=5, what="gateway gone")

@@ -6,9 +6,10 @@ import pytest
 from services.camera.synth.render import render
 from services.camera.synth.scene import simple_scene
 from services.common.geometry import LAF_CAMERA_2048
+from services.eval.metric import ignore_band_px, match_frame
 from services.uon.config import UonConfig
 from services.uon.inference import load_checked
-from services.uon.labels import FREE, OBSTACLE, classes_from_labels
+from services.uon.labels import OBSTACLE, classes_from_labels
 from services.uon.pipeline import run_uon
 
 CFG = UonConfig()
@@ -49,7 +50,9 @@ def test_finds_a_30cm_box_at_15m(model):
     assert (on_box > 0.5).any(), f"no UON stixel on the box; stixels: {list(zip(res.columns['u'], res.columns['v_top']))}"
     hit = on_box > 0.5
     assert res.columns["distance_m"][hit] == pytest.approx(15.0, rel=0.15)
-    assert not (_on(res.columns, cls == FREE) > 0.5).any(), "a UON stixel on free space"
+    # a false positive as the evaluation counts it: > 50 % on free space beyond the 0.25° band
+    fp = match_frame(res.columns, r.labels, r.instances, ignore_band_px(CAM.fx)).n_fp
+    assert fp == 0, f"{fp} UON stixels on free space"
 
 
 def test_reports_nothing_on_an_empty_road(model):

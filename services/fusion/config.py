@@ -30,5 +30,5 @@ class FusionConfig(BaseModel):
     # numerical guard for the product in eq. 1 (no cue is allowed to be certain)
     p_clip: float = Field(1e-4, gt=0.0, lt=0.5, description="cues are clipped to [p_clip, 1 - p_clip]")
     # node: join of the four inputs by frame_id
-    deadline_ms: float = Field(250.0, gt=0.0, le=10_000.0, description="wait for missing inputs, ms after the first")
+    deadline_ms: float = Field(600.0, gt=0.0, le=10_000.0, description="wait for missing inputs, ms after the first (FPHT runs after SGM: at 250 ms 97 % of frames were degraded on 2 cores)")
     max_pending_frames: int = Field(32, ge=1, le=1024, description="frames held open at once; older ones are closed")

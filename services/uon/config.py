@@ -42,7 +42,7 @@ class UonConfig(BaseModel):
     providers: list[str] = Field(list(KNOWN_PROVIDERS), min_length=1,
                                  description="onnxruntime execution providers in order of preference; "
                                              "unavailable ones are skipped")
-    intra_op_threads: int = Field(2, ge=0, le=64, description="onnxruntime threads inside one operator (0 = default)")
+    intra_op_threads: int = Field(1, ge=0, le=64, description="onnxruntime threads inside one operator (0 = default); 1 because on a shared 2-core node more threads oversubscribe the cores (lostcargo bench pipeline: 7.9 vs 3.0 fused frames/s)")
     inter_op_threads: int = Field(1, ge=0, le=64, description="onnxruntime threads across operators (0 = default)")
     input_width: int = Field(1024, ge=64, le=4096,
                              description="width the left image is resized to for the network, px; the heat "

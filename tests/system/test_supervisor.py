@@ -13,6 +13,7 @@ import pytest
 
 from services.up.supervisor import ChildSpec, RestartPolicy, Supervisor
 from tests.conftest import wait_for
+from tests.system.up import process_gone
 
 pytestmark = pytest.mark.integration
 
@@ -41,19 +42,6 @@ def _running(sup: Supervisor) -> threading.Event:
     return stop
 
 
-def _gone(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return True
-    # a zombie still answers kill(0): count it as gone when /proc says so
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().split()[2] == "Z"
-    except FileNotFoundError:
-        return True
-
-
 def test_logs_are_forwarded_and_a_killed_child_is_restarted():
     out = Captured()
     sup = Supervisor([ChildSpec("talker", [sys.executable, "-c", TALKER])],
@@ -72,7 +60,7 @@ def test_logs_are_forwarded_and_a_killed_child_is_restarted():
     finally:
         stop.set()
         sup.stop_all()
-    assert _gone(sup.view()["children"]["talker"]["pid"])
+    assert process_gone(sup.view()["children"]["talker"]["pid"])
     assert sup.view()["children"]["talker"]["state"] == "stopped"
 
 
@@ -105,7 +93,7 @@ def test_stop_terms_then_kills_what_ignores_it():
     t0 = time.monotonic()
     sup.stop_all()
     assert time.monotonic() - t0 < 8
-    assert all(_gone(p) for p in pids)
+    assert all(process_gone(p) for p in pids)
     assert "stubborn | did not stop within 1 s: SIGKILL" in out.text()
     assert "hub | stopped (-15)" in out.text()
 

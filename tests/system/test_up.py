@@ -14,23 +14,11 @@ import pytest
 
 from services import registry
 from tests.conftest import wait_for
-from tests.system.up import start_up
+from tests.system.up import process_gone, start_up
 
 pytestmark = pytest.mark.integration
 
 NEEDED = ("stereo", "fusion")
-
-
-def _gone(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return True
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().split()[2] == "Z"
-    except FileNotFoundError:
-        return True
 
 
 def test_supervised_restarts_config_persistence_and_clean_stop(procs, tmp_path):
@@ -66,7 +54,7 @@ def test_supervised_restarts_config_persistence_and_clean_stop(procs, tmp_path):
     wait_for(lambda: [i for i in up.instances("gateway") if i.get("pid")], timeout=10, what="gateway's pid")
     (gw,) = up.instances("gateway")
     os.kill(gw["pid"], signal.SIGKILL)
-    wait_for(lambda: _gone(gw["pid"]), timeout=5, what="gateway gone")
+    wait_for(lambda: process_gone(gw["pid"]), timeout=5, what="gateway gone")
 
     def gateway_back() -> bool:
         try:
@@ -84,4 +72,4 @@ def test_supervised_restarts_config_persistence_and_clean_stop(procs, tmp_path):
     assert len(pids) == 4  # router, stereo, fusion, gateway
     up.proc.send_signal(signal.SIGTERM)
     assert up.proc.wait(timeout=30) == 0, procs.log("up")[-3000:]
-    assert all(_gone(p) for p in pids), pids
+    assert all(process_gone(p) for p in pids), pids

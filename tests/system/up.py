@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 
 import httpx
@@ -49,3 +50,16 @@ def start_up(procs, state_dir, *args: str, name: str = "up", timeout: float = 90
 
     wait_for(live, timeout=timeout, interval=0.2, what="gateway of lostcargo up")
     return up
+
+
+def process_gone(pid: int) -> bool:
+    """True once ``pid`` has exited (a zombie still answers kill(0): /proc says whether it is one)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split()[2] == "Z"
+    except FileNotFoundError:
+        return True

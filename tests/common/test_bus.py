@@ -29,7 +29,7 @@ def test_200_full_size_stereo_frames_arrive_in_order(router, procs, session):
 
     sub = session.declare_subscriber(streams.key("ego", "camera.stereo"), on_frame)
     try:
-        procs.start("publisher", "-m", "tests.common.publish_frames", "--connect", router, "--frames", "200")
+        procs.start("publisher", "-m", "services.bench.bus_peer", "--connect", router, "--frames", "200")
         wait_for(lambda: len(got) >= 200, timeout=60, what="200 frames")
         time.sleep(0.3)
     finally:

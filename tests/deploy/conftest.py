@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import subprocess
 import sys
 import threading
@@ -14,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from services.deploy.netns import Lab, Node, unavailable_reason
+from tests.conftest import stop_processes
 
 REPO = Path(__file__).resolve().parents[2]
 PYTHON = sys.executable
@@ -108,16 +108,7 @@ class LabProcesses:
         return path.read_text(errors="replace")[-3000:] if path.exists() else ""
 
     def stop_all(self) -> None:
-        for _, p in self.procs:
-            if p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-        deadline = time.monotonic() + 10
-        for _, p in self.procs:
-            try:
-                p.wait(timeout=max(0.1, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
+        stop_processes([p for _, p in self.procs])
         for log in self._logs:
             log.close()
 

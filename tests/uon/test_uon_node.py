@@ -6,22 +6,10 @@ import numpy as np
 import pytest
 
 from proto import messages as m
-from services.common.geometry import LAF_CAMERA_2048
 from services.uon.config import UonConfig
 from services.uon.node import UonNode
 from tests.common.recording import RecordingSession
-
-W, H = 256, 128
-CAM = LAF_CAMERA_2048.scaled(W)
-
-
-def scene():
-    """Grey road below row 64, black above, a red 16x10 block at rows 90..99, columns 64..79."""
-    img = np.zeros((H, W, 3), np.uint8)
-    img[64:] = 100
-    img[90:100, 64:80] = (255, 0, 0)
-    return img
-
+from tests.uon.block_scene import CAM, H, W, scene
 
 def camera_frame(fid, img=None):
     img = scene() if img is None else img

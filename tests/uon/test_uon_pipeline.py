@@ -3,21 +3,10 @@
 import numpy as np
 import pytest
 
-from services.common.geometry import LAF_CAMERA_2048
 from services.uon.config import UonConfig
 from services.uon.inference import load_checked, probs_at
 from services.uon.pipeline import disparity_on_grid, run_uon, stixels_on_grid
-
-W, H = 256, 128
-CAM = LAF_CAMERA_2048.scaled(W)
-
-
-def scene():
-    img = np.zeros((H, W, 3), np.uint8)
-    img[64:] = 100
-    img[90:100, 64:80] = (255, 0, 0)
-    return img
-
+from tests.uon.block_scene import CAM, H, W, scene
 
 @pytest.fixture(scope="module")
 def model(oracle_model):

@@ -126,6 +126,11 @@ class FrameTruth:
         self._ii_free = _integral(free)
         self._ii_obst = _integral(self.obstacle)
 
+    def instance_ids(self) -> set[int]:
+        """The instances a stixel can be credited to (those with obstacle pixels)."""
+        ids = self.instances[self.obstacle]
+        return {int(k) for k in np.unique(ids[ids > 0])}
+
     def match(self, cols: dict[str, np.ndarray]) -> FrameMatch:
         """Judge the stixels ``cols`` (label-image pixels)."""
         u0, u1, v0, v1 = stixel_rects(cols, self.shape)

@@ -1,10 +1,12 @@
 """Quick evaluation of a UON model on a Lost and Found style split (model card figures).
 
 Runs the deployed path (onnxruntime, :func:`services.uon.pipeline.run_uon` with the frame's
-disparity) and reports pixel metrics (per-class IoU, obstacle-vs-free-space AP) and object-level
-counts of the UON stixels (:func:`services.uon.metrics.object_counts`: detection rate, false
-positives per frame, frames with a false positive). The evaluation of record is ``lostcargo eval``;
-this one exists so training can be judged without the rest of the pipeline.
+disparity) and reports pixel figures (per-class IoU; obstacle-vs-free-space AP from
+:class:`services.eval.pixel.PixelTally`) and the object-level figures of the UON stixels judged
+by the metric of record (:class:`services.eval.metric.FrameTruth`: detection rate, false
+positives per frame, frames with a false positive). ``lostcargo eval`` runs every channel; this
+one exists so training can be judged without the rest of the pipeline, and training's
+validation uses the same :class:`UonTally`.
 
     python -m services.uon.evaluate --data data/synth --split test [--model models/uon.onnx]
 """
@@ -18,6 +20,95 @@ import time
 
 import numpy as np
 
+from proto.messages import UON_CLASSES
+from services.eval.metric import FrameTruth, ignore_band_px
+from services.eval.pixel import PixelTally
+from services.uon.labels import OBSTACLE, classes_from_labels
+
+
+class UonTally:
+    """Validation figures of UON over frames, one frame at a time.
+
+    Per-class IoU of the argmax (a confusion matrix), the AP of p(obstacle) on free-space ∪
+    obstacle pixels, and the object-level counts of the UON stixels.
+    """
+
+    def __init__(self) -> None:
+        n = len(UON_CLASSES)
+        self.confusion = np.zeros((n, n), dtype=np.int64)  # [truth, prediction]
+        self.pixel = PixelTally()
+        self.frames = self.instances = self.detected = self.stixels = self.false_positives = 0
+        self.frames_with_fp = 0
+
+    def add(self, probs: np.ndarray, labels: np.ndarray, instances: np.ndarray, band_px: float,
+            cols: dict[str, np.ndarray]) -> None:
+        """One frame: ``probs`` (3, H, W) and stixels ``cols`` on the grid of ``labels`` (Lost and
+        Found label ids), ``instances`` (H, W) ids, ``band_px`` the metric's ignore band."""
+        self.add_pixels(probs, labels)
+        self.add_objects(labels, instances, band_px, cols)
+
+    def add_pixels(self, probs: np.ndarray, labels: np.ndarray) -> None:
+        classes = classes_from_labels(labels)
+        n = len(UON_CLASSES)
+        if probs.ndim != 3 or probs.shape[0] != n or probs.shape[1:] != classes.shape:
+            raise ValueError(f"probs {probs.shape} do not match labels {classes.shape}")
+        pred = probs.argmax(axis=0)
+        self.confusion += np.bincount(classes.ravel().astype(np.int64) * n + pred.ravel(),
+                                      minlength=n * n).reshape(n, n)
+        self.pixel.add(probs[OBSTACLE], labels)
+
+    def add_objects(self, labels: np.ndarray, instances: np.ndarray, band_px: float,
+                    cols: dict[str, np.ndarray]) -> None:
+        truth = FrameTruth(labels, instances, band_px)
+        match = truth.match(cols)
+        ids = truth.instance_ids()
+        self.frames += 1
+        self.instances += len(ids)
+        self.detected += len(match.detected & ids)
+        self.stixels += len(match.tp)
+        self.false_positives += match.n_fp
+        self.frames_with_fp += match.n_fp > 0
+
+    def iou(self) -> dict[str, float]:
+        c = self.confusion
+        inter = np.diag(c).astype(np.float64)
+        union = c.sum(0) + c.sum(1) - np.diag(c)
+        return {name: float(inter[i] / union[i]) if union[i] else float("nan") for i, name in enumerate(UON_CLASSES)}
+
+    def summary(self) -> dict[str, float]:
+        iou = self.iou()
+        out: dict = {f"iou_{k}": v for k, v in iou.items()}
+        known = [v for v in iou.values() if np.isfinite(v)]
+        out["miou"] = float(np.mean(known)) if known else float("nan")
+        ap = self.pixel.summary()["ap"]
+        out["ap_obstacle_vs_free"] = float("nan") if ap is None else ap
+        frames = max(1, self.frames)
+        out.update({
+            "frames": self.frames, "instances": self.instances,
+            "detection_rate": self.detected / self.instances if self.instances else float("nan"),
+            "fp_per_frame": self.false_positives / frames,
+            "frames_with_fp_pct": 100.0 * self.frames_with_fp / frames,
+            "stixels_per_frame": self.stixels / frames,
+        })
+        return out
+
+
+def _frames(data: str, split: str, held_out_every: int | None, limit: int | None = None):
+    """The dataset and the references of the frames to judge."""
+    from services.camera.laf import LafDataset
+
+    ds = LafDataset(data, split)
+    refs = ds.frames()
+    if held_out_every:
+        refs = [r for i, r in enumerate(refs) if i % held_out_every == held_out_every - 1]
+    return ds, refs[:limit] if limit else refs
+
+
+def _truth(f) -> tuple[np.ndarray, np.ndarray, float]:
+    """Labels, instances and ignore band (pixels) of a loaded frame."""
+    inst = f.instances if f.instances is not None else np.zeros(f.labels.shape, np.int32)
+    return f.labels, inst, ignore_band_px(f.camera.fx)
+
 
 def evaluate(model_path: str, data: str, split: str = "test", limit: int | None = None,
              input_width: int = 1024, stixel_width: int = 8, threads: int = 2, progress: bool = True,
@@ -30,43 +121,23 @@ def evaluate(model_path: str, data: str, split: str = "test", limit: int | None 
     """
     from tqdm import tqdm
 
-    from services.camera.laf import LafDataset
     from services.uon.config import UonConfig, resolve_model_path
     from services.uon.inference import load_checked, probs_at
-    from services.uon.labels import classes_from_labels
-    from services.uon.metrics import PixelMetrics, object_counts
     from services.uon.pipeline import run_uon
 
     cfg = UonConfig(model_path=model_path, input_width=input_width, stixel_width=stixel_width,
                     intra_op_threads=threads, **stixel_options)
     model = load_checked(resolve_model_path(model_path), cfg.providers, (threads, 1), input_width)
-    ds = LafDataset(data, split)
-    refs = ds.frames()
-    if held_out_every:
-        refs = [r for i, r in enumerate(refs) if i % held_out_every == held_out_every - 1]
-    refs = refs[:limit] if limit else refs
-    pix = PixelMetrics()
-    tot = {"instances": 0, "detected": 0, "stixels": 0, "false_positives": 0}
-    frames_with_fp = 0
+    ds, refs = _frames(data, split, held_out_every, limit)
+    tally = UonTally()
     infer_ms = []
     for ref in tqdm(refs, desc=f"evaluate {split}", unit="frame", disable=not progress):
         f = ds.load(ref)
         res = run_uon(model, f.left, f.camera, cfg, f.disparity)
         infer_ms.append(res.infer_ms)
-        classes = classes_from_labels(f.labels)
-        pix.add(probs_at(res.probs, classes.shape), classes)
-        inst = f.instances if f.instances is not None else np.zeros(classes.shape, np.int32)
-        band = max(1, round(10 * classes.shape[1] / 2048))
-        c = object_counts(res.columns, classes, inst, band)
-        frames_with_fp += c["false_positives"] > 0
-        for k, v in c.items():
-            tot[k] += v
-    out = {"model": str(model.path), "data": str(data), "split": split, "frames": len(refs), **pix.summary()}
-    out["instances"] = tot["instances"]
-    out["detection_rate"] = tot["detected"] / tot["instances"] if tot["instances"] else float("nan")
-    out["fp_per_frame"] = tot["false_positives"] / max(1, len(refs))
-    out["frames_with_fp_pct"] = 100.0 * frames_with_fp / max(1, len(refs))
-    out["stixels_per_frame"] = tot["stixels"] / max(1, len(refs))
+        labels, inst, band = _truth(f)
+        tally.add(probs_at(res.probs, labels.shape), labels, inst, band, res.columns)
+    out = {"model": str(model.path), "data": str(data), "split": split, **tally.summary()}
     out["inference_median_ms"] = float(np.median(infer_ms)) if infer_ms else float("nan")
     return out
 
@@ -83,39 +154,28 @@ def sweep(model_path: str, data: str, split: str = "train", held_out_every: int 
 
     from tqdm import tqdm
 
-    from services.camera.laf import LafDataset
     from services.uon.config import UonConfig, resolve_model_path
     from services.uon.inference import load_checked
-    from services.uon.labels import classes_from_labels
-    from services.uon.metrics import object_counts
     from services.uon.pipeline import stixels_from_probs
 
     model = load_checked(resolve_model_path(model_path), None, (threads, 1), input_width)
-    ds = LafDataset(data, split)
-    refs = ds.frames()
-    if held_out_every:
-        refs = [r for i, r in enumerate(refs) if i % held_out_every == held_out_every - 1]
+    ds, refs = _frames(data, split, held_out_every)
     cached = []
     for ref in tqdm(refs, desc="infer", unit="frame", disable=not progress):
         f = ds.load(ref)
-        inst = f.instances if f.instances is not None else np.zeros(f.labels.shape, np.int32)
-        cached.append((model.predict(f.left, input_width), f.camera, f.disparity, classes_from_labels(f.labels), inst))
+        cached.append((model.predict(f.left, input_width), f.camera, f.disparity, _truth(f)))
     rows = []
     for sw, mc, mr, of in itertools.product(stixel_width, min_confidence, min_rows, obstacle_fraction):
         cfg = UonConfig(input_width=input_width, stixel_width=sw, min_confidence=mc, min_rows=mr,
                         obstacle_fraction=of)
-        tot = {"instances": 0, "detected": 0, "stixels": 0, "false_positives": 0}
-        with_fp = 0
-        for probs, cam, disp, classes, inst in cached:
+        tally = UonTally()
+        for probs, cam, disp, truth in cached:
             cols, _ = stixels_from_probs(probs, cam, cfg, disp)
-            c = object_counts(cols, classes, inst, max(1, round(10 * classes.shape[1] / 2048)))
-            with_fp += c["false_positives"] > 0
-            for k, v in c.items():
-                tot[k] += v
+            tally.add_objects(*truth, cols)
+        s = tally.summary()
         rows.append({"stixel_width": sw, "min_confidence": mc, "min_rows": mr, "obstacle_fraction": of,
-                     "detection_rate": tot["detected"] / max(1, tot["instances"]),
-                     "fp_per_frame": tot["false_positives"] / max(1, len(cached)),
-                     "frames_with_fp_pct": 100.0 * with_fp / max(1, len(cached)), "instances": tot["instances"]})
+                     "detection_rate": s["detection_rate"] if s["instances"] else 0.0,
+                     **{k: s[k] for k in ("fp_per_frame", "frames_with_fp_pct", "instances")}})
     return rows
 
 

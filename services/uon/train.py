@@ -22,9 +22,11 @@ import torch
 from torch.nn import functional as F
 from tqdm import tqdm
 
+from services.common.geometry import LAF_CAMERA_2048
+from services.eval.metric import ignore_band_px
 from services.uon.data import Augment, CropSampler, Frame, load_frames
-from services.uon.labels import OBSTACLE
-from services.uon.metrics import PixelMetrics, object_counts
+from services.uon.evaluate import UonTally
+from services.uon.labels import OBSTACLE, labels_from_classes
 from services.uon.nets import WithSoftmax, build
 from services.uon.stixels import argmax3, uon_stixels
 
@@ -90,24 +92,16 @@ def validate(net: torch.nn.Module, frames: list[Frame], device: torch.device, st
     was = net.training
     net.eval()
     model = WithSoftmax(net)
-    pix = PixelMetrics()
-    tot = {"instances": 0, "detected": 0, "stixels": 0, "false_positives": 0}
+    tally = UonTally()
     for f in tqdm(frames, desc="validate", unit="frame", disable=not progress, leave=False):
         x = torch.from_numpy(f.image.transpose(2, 0, 1)[None].astype(np.float32)).to(device)
         probs = model(x)[0].cpu().numpy()
-        pix.add(probs, f.classes)
-        argmax = argmax3(probs)
-        cols = uon_stixels(argmax, None, None, stixel_width, probs)
-        band = max(1, round(10 * f.classes.shape[1] / 2048))  # 0.25 deg, 10 px at 2048 wide
-        for k, v in object_counts(cols, f.classes, f.instances, band).items():
-            tot[k] += v
+        cols = uon_stixels(argmax3(probs), None, None, stixel_width, probs)
+        # frames carry no camera: the ignore band of the Lost and Found rig at the frame's width
+        band = ignore_band_px(LAF_CAMERA_2048.scaled(f.classes.shape[1]).fx)
+        tally.add(probs, labels_from_classes(f.classes), f.instances, band, cols)
     net.train(was)
-    out = pix.summary()
-    out["detection_rate"] = tot["detected"] / tot["instances"] if tot["instances"] else float("nan")
-    out["fp_per_frame"] = tot["false_positives"] / max(1, len(frames))
-    out["instances"] = tot["instances"]
-    out["frames"] = len(frames)
-    return out
+    return tally.summary()
 
 
 def _lr_factor(step: int, total_steps: int, elapsed_s: float, budget_s: float | None, warmup: int) -> tuple[float, float]:

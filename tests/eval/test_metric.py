@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from services.common.stixels import make_columns
-from services.eval.metric import MetricConfig, evaluation_masks, ignore_band_px, instance_distance_m, match_frame
+from services.eval.metric import FrameTruth, MetricConfig, evaluation_masks, ignore_band_px, instance_distance_m, match_frame
 
 
 def scene():
@@ -102,6 +102,12 @@ class TestMatchFrame:
         labels, inst = scene()
         with pytest.raises(ValueError, match="instances shape"):
             match_frame(make_columns(0), labels, inst[:10], band_px=5)
+
+
+def test_instances_without_obstacle_pixels_cannot_be_detected():
+    labels, inst = scene()
+    inst[0, 0] = 4001  # an id on background: no stixel can be credited to it
+    assert FrameTruth(labels, inst, band_px=2).instance_ids() == {2001, 3001}
 
 
 def test_band_removes_free_space_near_obstacles_only():

@@ -5,8 +5,8 @@ import pytest
 
 from services.camera.laf import FrameRef, write_frame
 from services.common.geometry import LAF_CAMERA_2048
-from services.uon.evaluate import evaluate, sweep
-from services.uon.metrics import PixelMetrics, object_counts
+from services.uon.evaluate import UonTally, evaluate, sweep
+from services.uon.labels import labels_from_classes
 
 W, H = 256, 128
 CAM = LAF_CAMERA_2048.scaled(W)
@@ -50,24 +50,42 @@ def test_sweep_held_out_frames_only(folder, oracle_model):
     assert rows[0]["fp_per_frame"] == 2.0 and rows[1]["fp_per_frame"] == 0.0
 
 
-def test_pixel_metrics_known_values():
-    pm = PixelMetrics()
-    classes = np.array([[0, 0, 1, 1]], np.uint8)
+def test_pixel_figures_known_values():
+    tally = UonTally()
+    labels = np.array([[1, 1, 2, 2]], np.uint8)  # free, free, obstacle, obstacle
     probs = np.zeros((3, 1, 4), np.float32)
     probs[1] = [[0.1, 0.6, 0.9, 0.8]]
     probs[0] = 1 - probs[1]
-    pm.add(probs, classes)
+    tally.add_pixels(probs, labels)
+    s = tally.summary()
     # ranking: 0.9 (obst), 0.8 (obst), 0.6 (free), 0.1 (free): perfect separation
-    assert pm.average_precision() == pytest.approx(1.0)
-    iou = pm.iou()
-    assert iou["free_space"] == pytest.approx(0.5) and iou["obstacle"] == pytest.approx(2 / 3)
+    assert s["ap_obstacle_vs_free"] == pytest.approx(1.0)
+    assert s["iou_free_space"] == pytest.approx(0.5) and s["iou_obstacle"] == pytest.approx(2 / 3)
 
 
-def test_object_counts_ignore_band():
+def test_pixel_figures_refuse_mismatched_shapes():
+    with pytest.raises(ValueError, match="do not match"):
+        UonTally().add_pixels(np.zeros((3, 2, 4), np.float32), np.ones((1, 4), np.uint8))
+
+
+def test_object_figures_use_the_ignore_band_of_the_metric():
     classes = np.zeros((20, 40), np.uint8)
     classes[10:14, 10:14] = 1
     inst = np.zeros_like(classes, dtype=np.int32)
     inst[10:14, 10:14] = 2001
     cols = {"u": np.array([16]), "width": np.array([4]), "v_top": np.array([10]), "v_bottom": np.array([13])}
-    assert object_counts(cols, classes, inst, ignore_band_px=0)["false_positives"] == 1
-    assert object_counts(cols, classes, inst, ignore_band_px=6)["false_positives"] == 0  # next to the obstacle
+    labels = labels_from_classes(classes)
+    far, near = UonTally(), UonTally()
+    far.add_objects(labels, inst, 0, cols)
+    near.add_objects(labels, inst, 6, cols)  # the stixel lies within 6 px of the obstacle
+    assert far.summary()["fp_per_frame"] == 1 and near.summary()["fp_per_frame"] == 0
+    assert far.summary()["instances"] == 1 and far.summary()["detection_rate"] == 0.0
+
+
+def test_labels_from_classes_round_trip():
+    from services.uon.labels import classes_from_labels
+
+    classes = np.array([[0, 1, 2, 1]], np.uint8)
+    assert classes_from_labels(labels_from_classes(classes)).tolist() == classes.tolist()
+    with pytest.raises(ValueError, match="class indices"):
+        labels_from_classes(np.array([[3]], np.uint8))

@@ -111,11 +111,31 @@ class StereoFrame:
 
 @message("disparity")
 class Disparity:
+    """SGM disparity at processing resolution, and optionally the far band at input resolution.
+
+    ``far_disparity`` (services.common.bands): the input-image rows far_row0 … far_row0 + rows − 1,
+    all ``input_width`` columns, in input pixels; absent (None) when SGM ran on one grid only.
+    """
+
     header: Header
     camera: CameraModel  # at processing resolution
     disparity: np.ndarray = array(("float16", "float32"), (2,))  # px at processing resolution, 0 = invalid
     input_width: int = 0  # width of the camera image the disparity was computed from
     compute_ms: float = 0.0
+    far_disparity: np.ndarray | None = array(("float16", "float32"), (2,), default=None)  # input px, 0 = invalid
+    far_row0: int = 0  # input-image row of far_disparity[0]
+
+    def check(self) -> None:
+        if self.far_disparity is None:
+            return
+        if self.input_width <= 0 or self.far_disparity.shape[1] != self.input_width:
+            raise ProtoError("shape", f"disparity.far_disparity is {self.far_disparity.shape[1]} wide, "
+                                      f"input_width is {self.input_width}")
+        input_height = round(self.camera.height * self.input_width / self.camera.width)
+        if self.far_row0 < 0 or self.far_row0 + self.far_disparity.shape[0] > input_height:
+            raise ProtoError("shape", f"disparity.far_disparity rows {self.far_row0} … "
+                                      f"{self.far_row0 + self.far_disparity.shape[0]} leave the input's "
+                                      f"{input_height} rows")
 
 
 @message("heatmap")

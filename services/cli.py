@@ -24,6 +24,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "eval": ("services.eval.command", "object-level evaluation (Table I, Figs. 4-6)"),
     "bench": ("services.bench.command", "timings as JSON (medians over repetitions)"),
     "gateway": ("services.gateway.command", "run the FastAPI gateway"),
+    "record": ("services.record.record_command", "record bus traffic to an MCAP file (opens in Foxglove)"),
+    "replay": ("services.record.replay_command", "publish a recording back on the bus with its frame ids"),
     "certs": ("services.deploy.certs_command", "make a CA and per-node TLS certificates for a test fleet"),
 }
 

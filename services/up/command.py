@@ -35,6 +35,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="start only these services, repeatable (default every service of this build)")
     parser.add_argument("--set", action="append", default=[], metavar="SERVICE.FIELD=JSON",
                         help="config override for one service, e.g. --set camera.rate_hz=5 (repeatable)")
+    parser.add_argument("--no-camera", action="store_true",
+                        help="every service but the camera: frames come from elsewhere, e.g. `lostcargo replay`")
     parser.add_argument("--no-gateway", action="store_true", help="do not start the gateway")
     parser.add_argument("--max-crashes", type=int, default=5, help="crashes within a minute before a service is given up")
     parser.add_argument("--profile", default=None, metavar="FILE",
@@ -80,6 +82,11 @@ def service_sets(items: list[str], services: list[str]) -> dict[str, list[str]]:
             raise ValueError(f"--set {item!r}: {service!r} is not started (services: {', '.join(services)})")
         out.setdefault(service, []).append(f"{fld}={value}")
     return out
+
+
+def chosen_services(args: argparse.Namespace, built: list[str]) -> list[str]:
+    """The services to start: ``--only`` or every built one, less the camera under ``--no-camera``."""
+    return [s for s in (args.only or built) if not (args.no_camera and s == "camera")]
 
 
 def build_children(args: argparse.Namespace, services: list[str], log_level: str) -> list[ChildSpec]:
@@ -181,7 +188,7 @@ def run(args: argparse.Namespace) -> int:
     from services.gateway.settings import GatewaySettings
     from services.gateway.token import TOKEN_ENV, TokenFileError, resolve_token
     built = registry.available()
-    services = [s for s in (args.only or built)]
+    services = chosen_services(args, built)
     missing = [s for s in services if s not in built]
     if missing:
         print(f"lostcargo up: not in this build: {', '.join(missing)} (built: {', '.join(built)})", file=sys.stderr)

@@ -1,0 +1,1 @@
+"""Record bus traffic to MCAP and replay it: ``lostcargo record``, ``lostcargo replay``, the reader API."""

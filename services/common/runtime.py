@@ -19,15 +19,12 @@ from __future__ import annotations
 import collections
 import itertools
 import logging
-import os
 import signal
-import socket
 import threading
 import time
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
-import numpy as np
 import zenoh
 from pydantic import BaseModel, ValidationError
 
@@ -36,7 +33,7 @@ from proto import messages as m
 from proto import streams
 from proto.codec import decode_obj
 from proto.schema import decode, encode, from_obj
-from services import __version__
+from services.common.status import StatusPublisher, default_instance, rate_hz
 
 log = logging.getLogger(__name__)
 
@@ -107,11 +104,6 @@ class _RateLimitedLog:
             self._suppressed[kind] += 1
 
 
-def default_instance() -> str:
-    host = "".join(c if c.isalnum() or c in "-_." else "-" for c in socket.gethostname())
-    return f"{host}-{os.getpid()}"
-
-
 class Service:
     """Base class of a lostcargo process. Subclasses set the class attributes and ``handle``."""
 
@@ -131,7 +123,8 @@ class Service:
             self.config = self.config_model.model_validate(config or {})
         self.config_revision = 0
         self.state = "starting"
-        self.started_ns = time.time_ns()
+        self._status = StatusPublisher(session, vehicle, self.name, self.instance)
+        self.started_ns = self._status.started_ns
         self.frames_in = 0
         self.frames_out = 0
         self.frames_given_up = 0
@@ -315,25 +308,18 @@ class Service:
 
     # ---- status -------------------------------------------------------------------------------
     def status(self) -> m.Status:
-        lat = np.asarray(self._latency_ms, dtype=np.float64)
         now = time.monotonic()
-        recent = [t for t in self._handled_at if now - t <= 5.0]
-        fps = (len(recent) - 1) / (recent[-1] - recent[0]) if len(recent) >= 2 and recent[-1] > recent[0] else 0.0
         skipped = sum(self._inbox.skipped.values())
         extra = {"skipped": dict(self._inbox.skipped), "given_up": self.frames_given_up}
         extra.update(self.status_extra())
-        return m.Status(
-            service=self.name, instance=self.instance, host=socket.gethostname(), pid=os.getpid(),
-            version=__version__, state=self.state, stamp_ns=time.time_ns(), started_ns=self.started_ns,
-            frames_in=self.frames_in, frames_out=self.frames_out, frames_dropped=skipped + self.frames_given_up,
-            errors=dict(self.errors),
-            latency_p50_ms=float(np.percentile(lat, 50)) if lat.size else 0.0,
-            latency_p95_ms=float(np.percentile(lat, 95)) if lat.size else 0.0,
-            fps=float(fps), config_revision=self.config_revision, extra=extra,
-        )
+        return self._status.build(
+            state=self.state, frames_in=self.frames_in, frames_out=self.frames_out,
+            frames_dropped=skipped + self.frames_given_up, errors=self.errors, latencies_ms=self._latency_ms,
+            fps=rate_hz(t for t in self._handled_at if now - t <= 5.0), config_revision=self.config_revision,
+            extra=extra)
 
     def _publish_status(self) -> None:
-        self.publish("status", self.status(), service=self.name, instance=self.instance)
+        self._status.publish(self.status())
 
 
 def _peek_header(payload: bytes) -> m.Header | None:

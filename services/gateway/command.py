@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 
 from services.common.bus import add_bus_arguments, options_from_args
 
@@ -26,6 +27,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_bus_arguments(parser)
 
 
+def settings_error_text(exc) -> str:
+    """A settings ``ValidationError`` as ``field: rule`` lines, never the refused value (a token)."""
+    try:
+        errors = exc.errors(include_input=False, include_url=False, include_context=False)
+    except (AttributeError, TypeError):
+        return type(exc).__name__  # not pydantic's: its text might carry the value
+    return "; ".join(f"{'.'.join(str(p) for p in e['loc']) or 'settings'}: {e['msg']}" for e in errors)
+
+
 def run(args: argparse.Namespace) -> int:
     import uvicorn
 
@@ -42,14 +52,21 @@ def run(args: argparse.Namespace) -> int:
         overrides["required_services"] = args.require
     try:
         settings = GatewaySettings(**overrides)
-    except ValueError as exc:  # pydantic's ValidationError names the setting
-        raise SystemExit(f"lostcargo gateway: invalid settings: {exc}") from None
+    except ValueError as exc:  # pydantic's ValidationError names the setting and the rule
+        raise SystemExit(f"lostcargo gateway: invalid settings: {settings_error_text(exc)}") from None
     try:  # fail here, with the reason, rather than inside the server's startup
         resolve_token(settings.api_token.get_secret_value() if settings.api_token else None, settings.token_path)
     except TokenFileError as exc:
         raise SystemExit(f"lostcargo gateway: {exc}") from None
+    # before any thread exists (Linux niceness is per thread, inherited at creation): the zenoh
+    # runtime and the server's threads yield the CPU to the pipeline's processes when it is short
+    os.nice(settings.cpu_nice)
     bus = options_from_args(args)
     app = create_app(settings, bus)
-    log.info("gateway serving on http://%s:%d", settings.http_host, settings.http_port)
-    uvicorn.run(app, host=settings.http_host, port=settings.http_port, log_level="warning", access_log=False)
+    log.info("gateway serving on http://%s:%d (niceness %d)", settings.http_host, settings.http_port,
+             os.nice(0))
+    # uvicorn's own cap on open connections backs up the guard's cap on requests in flight (idle
+    # keep-alive connections count here too); it answers a bare 503 without Retry-After
+    uvicorn.run(app, host=settings.http_host, port=settings.http_port, log_level="warning", access_log=False,
+                limit_concurrency=settings.max_connections + 64, timeout_keep_alive=5)
     return 0

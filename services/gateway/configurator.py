@@ -23,6 +23,7 @@ from proto import messages as m
 from proto import streams
 from proto.schema import decode, encode
 from services import registry
+from services.gateway.confine import check_paths
 from services.gateway.observer import BusObserver
 from services.gateway.store import ConfigRecord, ConfigStore
 
@@ -83,12 +84,15 @@ def validation_details(exc: ValidationError, prefix: tuple[str, ...] = ("body",)
 
 class ConfigManager:
     def __init__(self, session: zenoh.Session, vehicle: str, store: ConfigStore, observer: BusObserver,
-                 *, ack_timeout_s: float = 3.0, extra_services: dict[str, str] | None = None):
+                 *, ack_timeout_s: float = 3.0, extra_services: dict[str, str] | None = None,
+                 model_dirs: list | None = None):
         self.session = session
         self.vehicle = vehicle
         self.store = store
         self.observer = observer
         self.ack_timeout_s = ack_timeout_s
+        self.model_dirs = list(model_dirs) if model_dirs is not None else []
+        self.epoch = 0  # bumped by every accepted change (the prepared /config body follows it)
         self._targets = {name: spec.target for name, spec in registry.PROCESSES.items()}
         self._targets.update(extra_services or {})
         self._models: dict[str, type[BaseModel]] = {}
@@ -169,9 +173,12 @@ class ConfigManager:
 
     # ---- writes --------------------------------------------------------------------------------
     def prepare(self, service: str, patch: dict[str, Any]) -> BaseModel:
-        """Merge ``patch`` onto the current config and validate it; raises ``ValidationError``."""
+        """Merge ``patch`` onto the current config and validate it; raises ``ValidationError``, or
+        ``PathRefused`` for a file path outside the allowed directories."""
+        model = self.model(service)
+        check_paths(patch, self.model_dirs)
         base = self.current(service)["config"]
-        return self.model(service).model_validate(merge_patch(base, patch))
+        return model.model_validate(merge_patch(base, patch))
 
     def apply(self, service: str, patch: dict[str, Any]) -> Applied:
         """Validate, deliver, wait for every live instance, store. Serialised per service."""
@@ -197,6 +204,7 @@ class ConfigManager:
                 raise NotAcknowledged(f"instances {missing} of {service!r} did not acknowledge within "
                                       f"{self.ack_timeout_s} s", missing)
             record = self.store.add(service, revision, config, patch, [a.instance for a in accepted], request_id)
+            self.epoch += 1
             log.info("config %s revision %d accepted by %s", service, revision, record.acked_by)
             return Applied(record, acks)
 

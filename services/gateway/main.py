@@ -13,6 +13,7 @@ from fastapi.staticfiles import StaticFiles
 
 from services import __version__
 from services.common.bus import BusOptions
+from services.gateway.guard import Guard, Limits
 from services.gateway.routes import config, detections, health, liveview, metrics, status
 from services.gateway.routes.liveview import STATIC
 from services.gateway.settings import GatewaySettings, get_settings
@@ -39,4 +40,11 @@ def create_app(settings: GatewaySettings | None = None, bus: BusOptions | None =
     for r in (health.router, status.router, config.router, detections.router, metrics.router, liveview.router):
         app.include_router(r)
     app.mount("/static", StaticFiles(directory=STATIC), name="static")
+    app.add_middleware(Guard, limits=_limits)  # outermost of ours: nothing runs before it
     return app
+
+
+def _limits(scope: dict) -> Limits | None:
+    # Starlette puts the app in the scope before its middleware runs; the state comes with the lifespan
+    state = getattr(scope["app"].state, "gateway", None)
+    return state.limits if state is not None else None

@@ -1,17 +1,17 @@
 """What the gateway sees on the bus: instances (liveliness + status), the newest frames, counters.
 
 Every zenoh callback only decodes and updates state under one lock; anything slow (JPEG encoding,
-config queries) happens elsewhere. Listeners of :meth:`BusObserver.events` get ``(kind, data)``
-pairs as they happen (``status``, ``alive``, ``detections``), for the /stream endpoint.
+config queries) happens elsewhere. Each update bumps :attr:`BusObserver.version` (what /status
+shows) or :attr:`BusObserver.config_epoch` (which instances run which config revision), so the
+read endpoints re-encode only after a change. A fused frame is encoded to JSON once, on arrival:
+those bytes are /detections/latest and the ``detections`` event of /stream alike. Events
+(``status``, ``alive``, ``detections``) go to the one :class:`Broadcaster` of the /stream viewers.
 """
 
 from __future__ import annotations
 
-import asyncio
 import collections
 import logging
-import os
-import socket
 import threading
 import time
 from dataclasses import dataclass, field
@@ -24,10 +24,11 @@ from proto import ProtoError
 from proto import messages as m
 from proto import streams
 from proto.codec import decode_obj
-from proto.schema import decode, encode, to_obj
-from services import __version__
-from services.common.runtime import default_instance
+from proto.schema import decode, to_obj
+from services.common.status import StatusPublisher, percentile, rate_hz
+from services.gateway.broadcast import Broadcaster
 from services.gateway.metrics import Histogram
+from services.gateway.prepared import dumps
 
 log = logging.getLogger(__name__)
 
@@ -67,12 +68,17 @@ class BusObserver:
         self.vehicle = vehicle
         self.status_stale_s = status_stale_s
         self.forget_down_s = forget_down_s
-        self.instance = default_instance()
-        self.started_ns = time.time_ns()
+        self._status = StatusPublisher(session, vehicle, GATEWAY)
+        self.instance = self._status.instance
+        self.started_ns = self._status.started_ns
+        self.broadcaster = Broadcaster()
+        self.version = 0  # bumped by every update /status shows
+        self.config_epoch = 0  # bumped when an instance comes, goes or changes config revision
         self._lock = threading.Lock()
         self._instances: dict[tuple[str, str], InstanceView] = {}
         self._frames: collections.deque[CameraFrame] = collections.deque(maxlen=frame_buffer)
         self.latest_fused: m.StixelFrame | None = None
+        self.latest_fused_json: bytes | None = None  # detections_public of latest_fused, encoded on arrival
         self.latest_fused_at: float | None = None
         self.fused_frames = 0
         self.degraded_frames = 0
@@ -84,10 +90,7 @@ class BusObserver:
         self._recent_compute: dict[str, collections.deque[float]] = {s: collections.deque(maxlen=256) for s in STAGE_STREAMS}
         self._fused_times: collections.deque[float] = collections.deque(maxlen=64)
         self._join_callbacks: list[Callable[[str, str], None]] = []
-        self._listeners: set[tuple[asyncio.AbstractEventLoop, asyncio.Queue]] = set()
         self._entities: list[Any] = []
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
 
     # ---- lifecycle ------------------------------------------------------------------------------
     def start(self) -> None:
@@ -102,15 +105,11 @@ class BusObserver:
                 streams.key(v, name), lambda s, _n=name: self._on_stage(_n, s)))
         self._entities.append(self.session.liveliness().declare_subscriber(
             streams.pattern(v, "alive"), self._on_alive, history=True))
-        self._entities.append(self.session.liveliness().declare_token(
-            streams.key(v, "alive", service=GATEWAY, instance=self.instance)))
-        self._thread = threading.Thread(target=self._status_loop, name="gateway-status", daemon=True)
-        self._thread.start()
+        self._entities.append(self.session.liveliness().declare_token(self._status.alive_key))
+        self._status.periodic(self.own_status)
 
     def close(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2)
+        self._status.close()
         for e in reversed(self._entities):
             try:
                 e.undeclare()
@@ -123,24 +122,8 @@ class BusObserver:
         self._join_callbacks.append(callback)
 
     # ---- event fan-out --------------------------------------------------------------------------
-    def listen(self, loop: asyncio.AbstractEventLoop, maxsize: int = 64) -> asyncio.Queue:
-        q: asyncio.Queue = asyncio.Queue(maxsize=maxsize)
-        with self._lock:
-            self._listeners.add((loop, q))
-        return q
-
-    def unlisten(self, q: asyncio.Queue) -> None:
-        with self._lock:
-            self._listeners = {(lp, qq) for lp, qq in self._listeners if qq is not q}
-
-    def _emit(self, kind: str, data: dict[str, Any]) -> None:
-        with self._lock:
-            listeners = list(self._listeners)
-        for loop, q in listeners:
-            try:
-                loop.call_soon_threadsafe(_offer, q, (kind, data))
-            except RuntimeError:  # loop closed: the client is gone
-                self.unlisten(q)
+    def _emit(self, kind: str, data: bytes) -> None:
+        self.broadcaster.publish(kind, data)
 
     # ---- callbacks (zenoh threads) --------------------------------------------------------------
     def _decode(self, sample: zenoh.Sample, cls: type, what: str):
@@ -159,11 +142,16 @@ class BusObserver:
         obj = to_obj(st)
         with self._lock:
             view = self._instances.setdefault((st.service, st.instance), InstanceView(st.service, st.instance))
+            if (view.status or {}).get("config_revision") != st.config_revision:
+                self.config_epoch += 1
             view.status = obj
             view.status_at = time.monotonic()
             if st.state == "stopping":
                 view.alive = False
-        self._emit("status", _public_status(obj))
+                self.config_epoch += 1
+            self.version += 1
+        if self.broadcaster.viewers:
+            self._emit("status", dumps(_public_status(obj)))
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         try:
@@ -178,7 +166,10 @@ class BusObserver:
             view = self._instances.setdefault((service, instance), InstanceView(service, instance))
             view.alive = alive
             view.alive_changed_at = time.monotonic()
-        self._emit("alive", {"service": service, "instance": instance, "alive": alive})
+            self.version += 1
+            self.config_epoch += 1
+        if self.broadcaster.viewers:
+            self._emit("alive", dumps({"service": service, "instance": instance, "alive": alive}))
         if alive:
             for cb in self._join_callbacks:
                 try:
@@ -194,6 +185,7 @@ class BusObserver:
             reasons = self.dropped[d.stage]
             reason = d.reason if d.reason in reasons or len(reasons) < _MAX_REASONS else "other"
             reasons[reason] += 1
+            self.version += 1
 
     def _on_camera(self, sample: zenoh.Sample) -> None:
         payload = sample.payload.to_bytes()
@@ -217,17 +209,19 @@ class BusObserver:
         compute = float(getattr(msg, "compute_ms", 0.0))
         self.age_ms[name].observe(age)
         self.compute_ms[name].observe(compute)
+        body = dumps(detections_public(msg, age_ms=age)) if name == "fusion.stixels" else None
         with self._lock:
             self._recent_age[name].append(age)
             self._recent_compute[name].append(compute)
-            if name == "fusion.stixels":
-                self.latest_fused = msg
+            self.version += 1
+            if body is not None:
+                self.latest_fused, self.latest_fused_json = msg, body
                 self.latest_fused_at = time.monotonic()
                 self._fused_times.append(self.latest_fused_at)
                 self.fused_frames += 1
                 self.degraded_frames += bool(msg.degraded)
-        if name == "fusion.stixels":
-            self._emit("detections", detections_public(msg, age_ms=age))
+        if body is not None:
+            self._emit("detections", body)
 
     # ---- queries ------------------------------------------------------------------------------
     def instances(self) -> list[dict[str, Any]]:
@@ -316,15 +310,15 @@ class BusObserver:
                 ages, comp = np.asarray(self._recent_age[s]), np.asarray(self._recent_compute[s])
                 stages[s] = {
                     "messages": len(ages),
-                    "age_p50_ms": _pct(ages, 50), "age_p95_ms": _pct(ages, 95),
-                    "compute_p50_ms": _pct(comp, 50), "compute_p95_ms": _pct(comp, 95),
+                    "age_p50_ms": percentile(ages, 50), "age_p95_ms": percentile(ages, 95),
+                    "compute_p50_ms": percentile(comp, 50), "compute_p95_ms": percentile(comp, 95),
                 }
             out = {
                 "fused_frames": self.fused_frames,
                 "degraded_frames": self.degraded_frames,
                 "last_frame_id": self.latest_fused.header.frame_id if self.latest_fused else None,
                 "last_fused_age_s": fused_age,
-                "fused_fps": (len(times) - 1) / (times[-1] - times[0]) if len(times) >= 2 and times[-1] > times[0] else 0.0,
+                "fused_fps": rate_hz(times),
                 "dropped": {stage: dict(r) for stage, r in self.dropped.items()},
                 "stages": stages,
                 "gateway_errors": dict(self.errors),
@@ -332,42 +326,14 @@ class BusObserver:
         return out
 
     # ---- the gateway's own status on the bus -------------------------------------------------------
-    def _status_loop(self) -> None:
-        key = streams.key(self.vehicle, "status", service=GATEWAY, instance=self.instance)
-        while not self._stop.wait(1.0):
-            try:
-                self.session.put(key, encode(self.own_status()))
-            except Exception:  # noqa: BLE001 - the session may be closing
-                if self._stop.is_set():
-                    return
-                log.debug("gateway status publish failed", exc_info=True)
-
     def own_status(self) -> m.Status:
         with self._lock:
-            ages = np.asarray(self._recent_age["fusion.stixels"])
+            ages = list(self._recent_age["fusion.stixels"])
             times = list(self._fused_times)
             errors = dict(self.errors)
             fused = self.fused_frames
-        fps = (len(times) - 1) / (times[-1] - times[0]) if len(times) >= 2 and times[-1] > times[0] else 0.0
-        return m.Status(service=GATEWAY, instance=self.instance, host=socket.gethostname(), pid=os.getpid(),
-                        version=__version__, state="running", stamp_ns=time.time_ns(), started_ns=self.started_ns,
-                        frames_in=fused, frames_out=0, frames_dropped=0, errors=errors,
-                        latency_p50_ms=_pct(ages, 50), latency_p95_ms=_pct(ages, 95), fps=float(fps),
-                        config_revision=0)
-
-
-def _offer(q: asyncio.Queue, item: Any) -> None:
-    # newest wins for a slow client too: drop its oldest event rather than block the bus
-    if q.full():
-        try:
-            q.get_nowait()
-        except asyncio.QueueEmpty:
-            pass
-    q.put_nowait(item)
-
-
-def _pct(values: np.ndarray, q: float) -> float:
-    return float(np.percentile(values, q)) if values.size else 0.0
+        return self._status.build(state="running", frames_in=fused, errors=errors, latencies_ms=ages,
+                                  fps=rate_hz(times))
 
 
 _STATUS_FIELDS = ("host", "pid", "version", "state", "frames_in", "frames_out", "frames_dropped", "errors",

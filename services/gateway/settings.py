@@ -13,8 +13,7 @@ from pathlib import Path
 from pydantic import Field, SecretStr, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-from services.common.paths import state_dir
-
+from services.common.paths import REPO_ROOT, state_dir
 
 
 def default_state_dir() -> Path:
@@ -23,7 +22,8 @@ def default_state_dir() -> Path:
 
 
 class GatewaySettings(BaseSettings):
-    model_config = SettingsConfigDict(env_prefix="LOSTCARGO_", extra="ignore")
+    # hide_input_in_errors: a refused value (the token above all) never reaches an error message
+    model_config = SettingsConfigDict(env_prefix="LOSTCARGO_", extra="ignore", hide_input_in_errors=True)
 
     http_host: str = Field("127.0.0.1", description="address the HTTP server binds to")
     http_port: int = Field(8080, ge=0, le=65535, description="HTTP port (0 = any free one)")
@@ -39,6 +39,21 @@ class GatewaySettings(BaseSettings):
     frames_stale_s: float = Field(3.0, gt=0.0, description="/readyz wants a fused frame at most this old")
     forget_down_s: float = Field(60.0, gt=0.0, description="instances down this long leave /status")
     frame_buffer: int = Field(8, ge=1, le=64, description="camera frames kept for the live view")
+    max_body_bytes: int = Field(64 * 1024, ge=1024, le=16 * 1024 * 1024,
+                                description="largest request body; larger ones get 413 (chunked ones too)")
+    max_connections: int = Field(256, ge=1, le=65536,
+                                 description="requests in flight at once (open /stream viewers count); "
+                                             "more get 503 with Retry-After")
+    auth_failures_max: int = Field(5, ge=1, le=1000,
+                                   description="failed authentications per client within auth_window_s before "
+                                               "its writes get 429")
+    auth_window_s: float = Field(60.0, gt=0.0, le=86400.0, description="window of the failed-auth limit, s")
+    model_dirs: list[Path] = Field(
+        default_factory=lambda: [REPO_ROOT / "models"],
+        description="directories a model_path set through PATCH /config must resolve into (symlinks followed)")
+    cpu_nice: int = Field(10, ge=0, le=19,
+                          description="niceness the gateway process adds to itself, so that under load the "
+                                      "pipeline's processes get the CPU first")
 
     @field_validator("api_token")
     @classmethod

@@ -5,11 +5,13 @@ from __future__ import annotations
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Body, HTTPException, Query, status
+from fastapi.responses import Response
 from pydantic import ValidationError
 from starlette.concurrency import run_in_threadpool
 
 from services.gateway.configurator import NotAcknowledged, Refused, UnknownService, validation_details
-from services.gateway.deps import ConfigsDep, ObserverDep, WriterDep
+from services.gateway.confine import PathRefused
+from services.gateway.deps import ConfigsDep, ObserverDep, StateDep, WriterDep
 
 router = APIRouter(prefix="/config", tags=["config"])
 
@@ -23,9 +25,14 @@ def _known(configs, service: str) -> None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, str(exc.args[0])) from None
 
 
-@router.get("", summary="the current config of every configurable service")
-def all_configs(configs: ConfigsDep) -> dict[str, Any]:
-    return {"services": {name: configs.current(name) for name in configs.services()}}
+@router.get("", summary="the current config of every configurable service", response_class=Response,
+            responses={200: {"content": {"application/json": {}}}})
+async def all_configs(state: StateDep) -> Response:
+    # prepared bytes, rebuilt after a config change or an instance coming or going; building may ask
+    # a running instance over the bus, so it happens off the event loop
+    body = state.config_body
+    data = body.get() if body.fresh() else await run_in_threadpool(body.get)
+    return Response(data, media_type="application/json", headers={"Cache-Control": "no-store"})
 
 
 @router.get("/history", summary="accepted configs, newest first")
@@ -48,7 +55,10 @@ def one_config(service: str, configs: ConfigsDep, observer: ObserverDep) -> dict
     responses={
         401: {"description": "missing or wrong bearer token"},
         404: {"description": "no such service in this build"},
-        422: {"description": "the merged config is invalid (loc names the field) or a service refused it"},
+        413: {"description": "request body over the limit (max_body_bytes)"},
+        422: {"description": "the merged config is invalid (loc names the field), names a file outside the "
+                             "allowed model directories (type path_not_allowed), or a service refused it"},
+        429: {"description": "too many failed authentications from this client; see Retry-After"},
         504: {"description": "no (or not every) instance acknowledged in time; nothing changed"},
     },
 )
@@ -59,6 +69,8 @@ async def patch_config(service: str, _auth: WriterDep, configs: ConfigsDep,
         applied = await run_in_threadpool(configs.apply, service, patch)
     except ValidationError as exc:
         raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, validation_details(exc)) from None
+    except PathRefused as exc:
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, exc.detail()) from None
     except Refused as exc:
         raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT,
                             [{"loc": ["body"], "msg": str(exc), "type": "refused_by_service",

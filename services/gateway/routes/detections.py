@@ -2,17 +2,14 @@
 
 from __future__ import annotations
 
-import asyncio
-import json
 import time
-from typing import Annotated, Any, AsyncIterator
+from typing import Annotated, AsyncIterator
 
 from fastapi import APIRouter, HTTPException, Query, Request, status
 from fastapi.responses import Response, StreamingResponse
 
 from services.gateway.deps import ObserverDep
 from services.gateway.imaging import left_jpeg
-from services.gateway.observer import detections_public
 
 router = APIRouter(tags=["detections"])
 
@@ -20,13 +17,14 @@ _KEEPALIVE_S = 10.0
 
 
 @router.get("/detections/latest", summary="fused stixels of the newest frame with distances and confidences",
-            responses={404: {"description": "no fused frame has arrived yet"}})
-def latest_detections(observer: ObserverDep) -> dict[str, Any]:
-    frame = observer.latest_fused
-    if frame is None:
+            response_class=Response,
+            responses={200: {"content": {"application/json": {}}}, 404: {"description": "no fused frame has arrived yet"}})
+async def latest_detections(observer: ObserverDep) -> Response:
+    # encoded once when the frame arrived; ``age_ms`` is its age on arrival at the gateway
+    body = observer.latest_fused_json
+    if body is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, "no fused frame has arrived yet")
-    age = (time.time_ns() - frame.header.stamp_ns) / 1e6
-    return detections_public(frame, age_ms=age)
+    return Response(body, media_type="application/json", headers={"Cache-Control": "no-store"})
 
 
 @router.get("/frames/latest.jpg", summary="left image of a recent camera frame as JPEG",
@@ -54,30 +52,30 @@ async def stream(request: Request, observer: ObserverDep,
                  max_events: Annotated[int | None, Query(ge=1, le=100_000, description="close after this many")] = None,
                  max_s: Annotated[float | None, Query(gt=0, le=86_400, description="close after this long")] = None,
                  ) -> StreamingResponse:
-    queue = observer.listen(asyncio.get_running_loop())
+    hub = observer.broadcaster
     deadline = time.monotonic() + max_s if max_s else None
 
-    async def events() -> AsyncIterator[str]:
-        sent = 0
+    async def events() -> AsyncIterator[bytes]:
+        cursor, sent = hub.join(), 0
         try:
-            yield ": lostcargo event stream\n\n"
+            yield b": lostcargo event stream\n\n"
             while max_events is None or sent < max_events:
-                timeout = _KEEPALIVE_S
-                if deadline is not None:
-                    timeout = min(timeout, deadline - time.monotonic())
-                    if timeout <= 0:
-                        return
-                try:
-                    kind, data = await asyncio.wait_for(queue.get(), timeout)
-                except asyncio.TimeoutError:
+                frames, cursor = hub.since(cursor)
+                if frames:
+                    frames = frames[: max_events - sent] if max_events is not None else frames
+                    sent += len(frames)
+                    yield b"".join(frames)
+                    continue
+                timeout = _KEEPALIVE_S if deadline is None else min(_KEEPALIVE_S, deadline - time.monotonic())
+                if timeout <= 0:
+                    return
+                if not await hub.wait(timeout):
                     if await request.is_disconnected():
                         return
-                    yield ": keepalive\n\n"
-                    continue
-                yield f"event: {kind}\ndata: {json.dumps(data, allow_nan=False, default=str)}\n\n"
-                sent += 1
+                    if deadline is None or deadline > time.monotonic():
+                        yield b": keepalive\n\n"
         finally:
-            observer.unlisten(queue)
+            hub.leave()
 
     return StreamingResponse(events(), media_type="text/event-stream",
                              headers={"Cache-Control": "no-store", "X-Accel-Buffering": "no"})

@@ -21,7 +21,7 @@ def required_services(configured: list[str] | None) -> list[str]:
 
 
 @router.get("/livez", summary="the gateway process is serving")
-def livez() -> dict[str, bool]:
+async def livez() -> dict[str, bool]:
     return {"ok": True}
 
 

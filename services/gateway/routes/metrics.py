@@ -5,15 +5,16 @@ from __future__ import annotations
 from fastapi import APIRouter
 from fastapi.responses import PlainTextResponse
 
-from services.gateway.deps import ObserverDep
+from services.gateway.deps import ObserverDep, StateDep
 from services.gateway.metrics import Exposition
 
 router = APIRouter(tags=["metrics"])
 
 
 @router.get("/metrics", response_class=PlainTextResponse, summary="Prometheus text exposition")
-def metrics(observer: ObserverDep) -> PlainTextResponse:
+def metrics(observer: ObserverDep, state: StateDep) -> PlainTextResponse:
     ex = Exposition()
+    _gateway_samples(ex, state)
     for stream, hist in observer.age_ms.items():
         ex.histogram("lostcargo_stage_age_ms", "time from capture to the arrival of a stage's output, ms",
                      hist, stream=stream)
@@ -46,3 +47,22 @@ def metrics(observer: ObserverDep) -> PlainTextResponse:
     for kind, n in pipe["gateway_errors"].items():
         ex.sample("lostcargo_gateway_errors_total", "counter", "messages the gateway could not read", n, kind=kind)
     return PlainTextResponse(ex.render(), media_type="text/plain; version=0.0.4")
+
+
+def _gateway_samples(ex: Exposition, state) -> None:
+    """What the gateway's own request guard refused, and how its read paths are doing."""
+    refused = state.guard_stats.refused
+    ex.sample("lostcargo_gateway_auth_failures_total", "counter", "writes refused for a missing or wrong token (401)",
+              refused["auth_failed"])
+    ex.sample("lostcargo_gateway_auth_throttled_total", "counter",
+              "writes refused because the client failed authentication too often (429)", refused["auth_throttled"])
+    for reason in ("body_too_large", "connection_cap"):
+        ex.sample("lostcargo_gateway_refused_total", "counter", "requests refused by the guard, by reason",
+                  refused[reason], reason=reason)
+    ex.sample("lostcargo_gateway_requests_in_flight", "gauge", "requests being served now", state.guard_stats.in_flight)
+    hub = state.observer.broadcaster
+    ex.sample("lostcargo_gateway_stream_viewers", "gauge", "open /stream connections", hub.viewers)
+    ex.sample("lostcargo_gateway_stream_skipped_total", "counter", "events slow /stream viewers skipped", hub.skipped)
+    for name, body in (("status", state.status_body), ("config", state.config_body)):
+        ex.sample("lostcargo_gateway_body_builds_total", "counter", "times a prepared read body was encoded",
+                  body.builds, endpoint=name)

@@ -41,17 +41,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--noise", type=float, default=1.5, help="sensor noise std (DN)")
     parser.add_argument("--frames-per-scene", type=int, default=20, help="frames sharing one camera rig")
     parser.add_argument("--overwrite", action="store_true", help="re-render frames already present")
+    parser.add_argument("--style", default="A", help="render style family (services/camera/synth/styles.py): "
+                        "A = training style; B = held-out style, test split only, never trained on")
 
 
-def frame_ref(seed: int, index: int, per_scene: int):
+def frame_ref(seed: int, index: int, per_scene: int, style: str = "A"):
     from services.camera.laf import FrameRef
+    from services.camera.synth.styles import scene_prefix
 
     k = index // per_scene
-    return FrameRef(scene=f"synth_s{seed}_{k:03d}", seq=k, frame=index)
+    return FrameRef(scene=f"{scene_prefix(style)}_s{seed}_{k:03d}", seq=k, frame=index)
 
 
 def render_one(out: str, split: str, seed: int, index: int, width: int, height: int | None, supersample: int,
-               noise: float, per_scene: int, overwrite: bool) -> tuple[int, int, float]:
+               noise: float, per_scene: int, overwrite: bool, style: str = "A") -> tuple[int, int, float]:
     """Render and write frame ``index``; returns (index, objects written, seconds) (-1 objects: skipped)."""
     import numpy as np
 
@@ -59,14 +62,14 @@ def render_one(out: str, split: str, seed: int, index: int, width: int, height: 
     from services.camera.synth.render import render
     from services.camera.synth.scene import random_camera, random_scene
 
-    ref = frame_ref(seed, index, per_scene)
+    ref = frame_ref(seed, index, per_scene, style)
     if not overwrite and frame_paths(out, split, ref)["objects"].exists():
         return index, -1, 0.0
     t0 = time.perf_counter()
     first = (index // per_scene) * per_scene
     cam = random_camera(np.random.default_rng([frame_seed(seed, split, first), 1]), width, height)
     fs = frame_seed(seed, split, index)
-    spec = random_scene(np.random.default_rng(fs), split)
+    spec = random_scene(np.random.default_rng(fs), split, style)
     r = render(spec, cam, noise_sigma=noise, supersample=supersample, seed=fs)
     write_frame(out, split, ref, left=r.left, right=r.right, camera=cam, disparity=r.disparity, labels=r.labels,
                 instances=r.instances, objects=r.objects)
@@ -78,10 +81,16 @@ def run(args: argparse.Namespace) -> int:
 
     if args.frames < 0 or args.start < 0 or args.workers < 1 or args.width < 16 or args.frames_per_scene < 1:
         raise SystemExit("lostcargo synth: --frames/--start >= 0, --workers >= 1, --width >= 16, --frames-per-scene >= 1")
+    from services.camera.synth.styles import TRAIN_STYLES, STYLES
+
+    if args.style not in STYLES:
+        raise SystemExit(f"lostcargo synth: unknown --style {args.style!r}; known: {sorted(STYLES)}")
+    if args.split == "train" and args.style not in TRAIN_STYLES:
+        raise SystemExit(f"lostcargo synth: style {args.style} is held out for testing; use --split test")
     out = str(args.out)
     os.makedirs(out, exist_ok=True)
     jobs = [(out, args.split, args.seed, i, args.width, args.height, args.supersample, args.noise,
-             args.frames_per_scene, args.overwrite) for i in range(args.start, args.start + args.frames)]
+             args.frames_per_scene, args.overwrite, args.style) for i in range(args.start, args.start + args.frames)]
     times, objects, skipped = [], 0, 0
     bar = tqdm(total=len(jobs), desc=f"synth {args.split}", unit="frame")
     if args.workers == 1:

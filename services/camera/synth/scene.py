@@ -213,6 +213,9 @@ class LightSpec:
     sky_top: RGB = (0.35, 0.55, 0.9)
     sky_horizon: RGB = (0.8, 0.85, 0.9)
     clouds: float = 0.3
+    sun_rgb: RGB = (1.0, 1.0, 1.0)  # colour of the direct light (style B; style A's light is grey)
+    ambient_rgb: RGB = (1.0, 1.0, 1.0)
+    haze_m: float = 1e9  # distance where haze takes 63 % of the radiance (style B)
 
 
 @dataclass
@@ -226,6 +229,7 @@ class SensorSpec:
 @dataclass
 class SceneSpec:
     seed: int = 0  # texture seed: same seed, same world
+    style: str = "A"  # render style family (services.camera.synth.styles): which generators draw the look
     road: RoadSpec = field(default_factory=RoadSpec)
     walls: list[WallSpec] = field(default_factory=list)
     obstacles: list[ObstacleSpec] = field(default_factory=list)
@@ -303,6 +307,16 @@ PALETTES: dict[str, dict[str, list[RGB]]] = {
                      (0.95, 0.45, 0.05), (0.35, 0.33, 0.3), (0.04, 0.05, 0.05)],
         "facade": [(0.68, 0.6, 0.5), (0.55, 0.56, 0.6), (0.5, 0.38, 0.3)],
     },
+    # style B (held out): concrete, red and blue-grey surfaces, saturated and pastel obstacles
+    "B": {
+        "asphalt": [(0.42, 0.40, 0.36), (0.34, 0.24, 0.21), (0.24, 0.26, 0.31), (0.41, 0.37, 0.26)],
+        "obstacle": [(0.45, 0.15, 0.6), (0.1, 0.65, 0.7), (0.95, 0.55, 0.7), (0.5, 0.5, 0.15), (0.05, 0.35, 0.3),
+                     (0.98, 0.9, 0.3), (0.6, 0.62, 0.7), (0.25, 0.12, 0.08)],
+        "facade": [(0.8, 0.45, 0.35), (0.35, 0.45, 0.55), (0.9, 0.86, 0.75), (0.3, 0.32, 0.22)],
+        "sidewalk": [(0.6, 0.5, 0.45), (0.38, 0.4, 0.45)],
+        "grass": [(0.32, 0.3, 0.22), (0.27, 0.2, 0.12)],
+        "backdrop": [(0.3, 0.3, 0.36), (0.26, 0.22, 0.18)],
+    },
 }
 
 
@@ -377,11 +391,17 @@ def random_obstacle(rng: np.random.Generator, split: str, road: RoadSpec, palett
                         depth_m=float(d), color=color, yaw_rad=yaw, texture=float(rng.uniform(0.1, 0.4)))
 
 
-def random_scene(rng: np.random.Generator, split: str) -> SceneSpec:
-    """A random street scene for ``split`` ("train" or "test"), deterministic given ``rng``'s state."""
-    if split not in PALETTES:
+def random_scene(rng: np.random.Generator, split: str, style: str = "A") -> SceneSpec:
+    """A random street scene for ``split`` ("train" or "test") in render ``style``, deterministic given
+    ``rng``'s state. Style A draws from the split's palette; a held-out style only makes test scenes."""
+    from services.camera.synth.styles import TRAIN_STYLES, style_generators
+
+    if split not in ("train", "test"):
         raise ValueError(f"split must be 'train' or 'test', got {split!r}")
-    pal = PALETTES[split]
+    sty = style_generators(style)
+    if split == "train" and style not in TRAIN_STYLES:
+        raise ValueError(f"style {style!r} is held out: it renders test splits only")
+    pal = PALETTES[split if style == "A" else sty.palettes[0]]
     u = rng.uniform
     lanes_w = float(rng.choice([5.5, 6.5, 7.0, 8.0, 10.0]))
     right = float(u(1.4, 2.4))
@@ -400,18 +420,21 @@ def random_scene(rng: np.random.Generator, split: str) -> SceneSpec:
         ln.phase_m = float(u(0, 9))
         if rng.random() < 0.2:
             ln.color = (0.85, 0.7, 0.15)
-    spec = SceneSpec(seed=int(rng.integers(2**31)), road=road)
+    spec = SceneSpec(seed=int(rng.integers(2**31)), road=road, style=style)
     spec.obstacles = [random_obstacle(rng, split, road, pal) for _ in range(int(rng.choice([0, 1, 1, 2, 2, 3, 4])))]
     spec.markings = _random_markings(rng, road)
     spec.shadows = _random_shadows(rng, road)
     spec.props = _random_props(rng, road)
     spec.walls = _random_walls(rng, road, pal)
-    spec.light = LightSpec(sun_elevation_rad=float(u(0.25, 1.2)), sun_azimuth_rad=float(u(-2.5, 2.5)),
-                           sun=float(u(0.3, 0.9)), ambient=float(u(0.3, 0.6)), clouds=float(u(0, 0.6)))
+    spec.light = sty.draw_light(rng)
     spec.sensor = SensorSpec(exposure=float(u(0.8, 1.3)), right_gain=float(u(0.88, 1.12)),
                              right_offset_dn=float(u(-8, 8)))
     spec.backdrop_m = float(u(250, 600))
     spec.backdrop_height_m = float(u(5, 30))
+    for key in ("sidewalk", "grass", "backdrop"):  # style A keeps the defaults
+        if key in pal:
+            c = _tint(rng, pal[key][rng.integers(len(pal[key]))], 0.9, 1.1, 0.03)
+            setattr(spec.road if key != "backdrop" else spec, key, c)
     return spec
 
 

@@ -65,8 +65,8 @@ def _ellipse_coverage(a, b, half_w, half_l, f, wobble=None):
     return np.clip((1 - rho) / np.maximum(edge, 1e-6) + 0.5, 0, 1).astype(np.float32)
 
 
-def road_albedo(world: World, p: np.ndarray, f: np.ndarray) -> np.ndarray:
-    """Asphalt with grain, repairs, wheel tracks, lane lines and every MarkingSpec; (N, 3)."""
+def asphalt_albedo(world: World, p: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Style A road surface: asphalt grain, repairs and wheel tracks; (albedo (N, 3), paint wear (N,))."""
     road = world.spec.road
     seed = world.spec.seed
     x, z = p[:, 0], p[:, 2]
@@ -81,7 +81,16 @@ def road_albedo(world: World, p: np.ndarray, f: np.ndarray) -> np.ndarray:
             track = np.maximum(track, np.exp(-((s - c - w) / 0.3) ** 2).astype(np.float32))
     shade *= 1.0 - road.tracks * track
     alb = _rgb(road.asphalt)[None, :] * shade[:, None].astype(np.float32)
-    fine = tx.fbm2(x, z, f, seed + 13, finest=0.01, coarsest=0.3)
+    return alb, tx.fbm2(x, z, f, seed + 13, finest=0.01, coarsest=0.3)
+
+
+def road_albedo(world: World, p: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """The style's road surface, then repairs, wet spots, lane lines and every MarkingSpec; (N, 3)."""
+    road = world.spec.road
+    seed = world.spec.seed
+    x, z = p[:, 0], p[:, 2]
+    s = world.lateral(x, z)
+    alb, fine = style_of(world).road(world, p, f)
 
     # repairs and wet spots change the surface itself, paint goes on top
     for i, m in enumerate(world.spec.markings):
@@ -272,7 +281,7 @@ def shade(world: World, t, kind, sub, prim_n, o, dx, dy, dz, fx: float, supersam
     d = np.stack([dx.ravel(), dy.ravel(), dz.ravel()], 1)
     sky = kind == SKY
     if sky.any():
-        out[sky] = sky_radiance(world, d[sky, 0], d[sky, 1], d[sky, 2])
+        out[sky] = style_of(world).sky(world, d[sky, 0], d[sky, 1], d[sky, 2])
     idx = np.flatnonzero(~sky)
     if idx.size == 0:
         return out.reshape(h, w, 3)
@@ -283,27 +292,23 @@ def shade(world: World, t, kind, sub, prim_n, o, dx, dy, dz, fx: float, supersam
     cos_i = np.abs((nrm * di).sum(1)) / dn
     f = (ti * dn / fx / np.maximum(cos_i, 0.05) / supersample).astype(np.float32)
 
+    style = style_of(world)
     alb = np.zeros((idx.size, 3), np.float32)
-    for k, fn in ((ROAD, road_albedo), (RAISED, raised_albedo)):
+    for k, fn in ((ROAD, road_albedo), (RAISED, style.raised)):
         m = ki == k
         if m.any():
             alb[m] = fn(world, p[m], f[m])
-    m = ki == CURB
-    if m.any():
-        alb[m] = np.array([0.55, 0.54, 0.52], np.float32) * \
-            (1 + 0.3 * tx.fbm2(p[m, 2], p[m, 1], f[m], world.spec.seed + 31, finest=0.005, coarsest=0.5))[:, None]
+    for k, fn in ((CURB, style.curb), (BACKDROP, style.backdrop)):
+        m = ki == k
+        if m.any():
+            alb[m] = fn(world, p[m], f[m])
     m = ki == WALL
     if m.any():
-        alb[m] = wall_albedo(world, sub[idx][m], p[m], f[m])
-    m = ki == BACKDROP
-    if m.any():
-        g = tx.fbm2(p[m, 0], p[m, 1], f[m], world.spec.seed + 41, finest=0.2, coarsest=20.0, gain=0.9)
-        alb[m] = _rgb(world.spec.backdrop)[None, :] * np.clip(1 + 1.5 * g, 0.3, 3)[:, None]
+        alb[m] = style.wall(world, sub[idx][m], p[m], f[m])
     for i in np.unique(ki[ki >= PRIM0]):
         m = ki == i
-        alb[m] = prim_albedo(world, int(i) - PRIM0, p[m], f[m])
+        alb[m] = style.object(world, int(i) - PRIM0, p[m], f[m])
 
-    light = world.spec.light
     sun = world.sun
     cos_s = np.clip(nrm @ sun.astype(np.float32), 0, 1)
     vis = np.ones(idx.size, np.float32)
@@ -317,6 +322,28 @@ def shade(world: World, t, kind, sub, prim_n, o, dx, dy, dz, fx: float, supersam
         if gnd.any():
             v[gnd] *= flat_shadow(world, p[li][gnd], f[li][gnd])
         vis[li] = v
-    irr = light.ambient * (0.75 + 0.25 * nrm[:, 1]) + light.sun * cos_s * vis
-    out[idx] = alb * irr[:, None].astype(np.float32)
+    out[idx] = style.lighting(world, alb, nrm, cos_s, vis, ti * dn)
     return out.reshape(h, w, 3)
+
+
+def curb_albedo(world: World, p: np.ndarray, f: np.ndarray) -> np.ndarray:
+    return np.array([0.55, 0.54, 0.52], np.float32) * \
+        (1 + 0.3 * tx.fbm2(p[:, 2], p[:, 1], f, world.spec.seed + 31, finest=0.005, coarsest=0.5))[:, None]
+
+
+def backdrop_albedo(world: World, p: np.ndarray, f: np.ndarray) -> np.ndarray:
+    g = tx.fbm2(p[:, 0], p[:, 1], f, world.spec.seed + 41, finest=0.2, coarsest=20.0, gain=0.9)
+    return _rgb(world.spec.backdrop)[None, :] * np.clip(1 + 1.5 * g, 0.3, 3)[:, None]
+
+
+def lambert(world: World, alb, nrm, cos_s, vis, dist) -> np.ndarray:
+    """Style A lighting: grey ambient sky light and sun, no haze."""
+    light = world.spec.light
+    irr = light.ambient * (0.75 + 0.25 * nrm[:, 1]) + light.sun * cos_s * vis
+    return alb * irr[:, None].astype(np.float32)
+
+
+def style_of(world: World):
+    from services.camera.synth.styles import style_generators
+
+    return style_generators(world.spec.style)

@@ -67,6 +67,15 @@ def argmax3(probs: np.ndarray) -> np.ndarray:
     return out
 
 
+def _aligned(argmax: np.ndarray, sw: int, obstacle_fraction: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(H, ncols) obstacle counts per band row, (ncols,) band widths, (H, ncols) aligned label."""
+    w = argmax.shape[1]
+    ncols = -(-w // sw)
+    counts = _obstacle_counts(np.ascontiguousarray(argmax), sw, ncols)
+    widths = np.minimum(sw, w - np.arange(ncols) * sw)
+    return counts, widths, counts >= obstacle_fraction * widths[None, :]
+
+
 def aligned_obstacle(argmax: np.ndarray, stixel_width: int, obstacle_fraction: float = 0.5) -> np.ndarray:
     """(H, W) class indices -> (H, ceil(W / stixel_width)) bool: the aligned obstacle label.
 
@@ -75,11 +84,87 @@ def aligned_obstacle(argmax: np.ndarray, stixel_width: int, obstacle_fraction: f
         >>> aligned_obstacle(a, 4).astype(int).tolist()  # 3/4 and 2/4 obstacle: median holds both
         [[1, 0], [1, 0]]
     """
+    return _aligned(argmax, stixel_width, obstacle_fraction)[2]
+
+
+def _check_inputs(argmax, disparity, camera, stixel_width, probs, obstacle_fraction, min_confidence):
+    """The inputs of :func:`uon_stixels` as arrays, or a ValueError naming what is wrong."""
+    argmax = np.asarray(argmax)
+    if argmax.ndim != 2 or not np.issubdtype(argmax.dtype, np.integer):
+        raise ValueError(f"argmax must be a 2-D integer array, got {argmax.dtype} {argmax.shape}")
     h, w = argmax.shape
-    ncols = -(-w // stixel_width)
-    counts = _obstacle_counts(np.ascontiguousarray(argmax), stixel_width, ncols)
-    widths = np.minimum(stixel_width, w - np.arange(ncols) * stixel_width)
-    return counts >= obstacle_fraction * widths[None, :]
+    if stixel_width < 1:
+        raise ValueError(f"stixel_width must be >= 1, got {stixel_width}")
+    if not 0.0 < obstacle_fraction <= 1.0:
+        raise ValueError(f"obstacle_fraction must be in (0, 1], got {obstacle_fraction}")
+    if not 0.0 <= min_confidence <= 1.0:
+        raise ValueError(f"min_confidence must be in [0, 1], got {min_confidence}")
+    if disparity is not None:
+        disparity = np.asarray(disparity)
+        if disparity.shape != (h, w):
+            raise ValueError(f"disparity shape {disparity.shape} != argmax shape {(h, w)}")
+        if camera is None:
+            raise ValueError("a camera model is needed to turn disparity into metres")
+        if abs(camera.width - w) > 1:
+            raise ValueError(f"camera width {camera.width} != grid width {w}; pass camera.scaled({w})")
+    if probs is not None:
+        probs = np.asarray(probs)
+        if probs.shape != (3, h, w):
+            raise ValueError(f"probs shape {probs.shape} != (3, {h}, {w})")
+
+    return argmax, disparity, probs
+
+
+def _runs(aligned: np.ndarray, min_rows: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Runs of the aligned label per column, at least ``min_rows`` long: (column, first row,
+    one past the last row), ordered by column then row."""
+    h, ncols = aligned.shape
+    # +1 where a run starts, -1 one past where it ends
+    padded = np.zeros((h + 2, ncols), dtype=np.int8)
+    padded[1:-1] = aligned
+    step = np.diff(padded, axis=0).T  # (ncols, h + 1)
+    col_s, v_start = np.nonzero(step == 1)
+    _, v_end = np.nonzero(step == -1)  # both sorted by column, then row: runs pair up in order
+    keep = (v_end - v_start) >= max(1, int(min_rows))
+    return col_s[keep], v_start[keep], v_end[keep]
+
+
+class _Boxes:
+    """Sums over the stixel boxes, computed only over the bands that hold stixels (keeps the 3-D
+    step proportional to what was found)."""
+
+    def __init__(self, col: np.ndarray, v0: np.ndarray, v1: np.ndarray, sw: int, ncols: int) -> None:
+        self.v0, self.v1, self.sw, self.ncols = v0, v1, sw, ncols
+        self.used, self.k = np.unique(col, return_inverse=True)  # `k` indexes the used bands
+
+    def sums(self, bands: np.ndarray) -> np.ndarray:
+        """(H, len(used)) band sums -> (n,) sums over each stixel's rows."""
+        c = _row_cumsum(bands)
+        return c[self.v1, self.k] - c[self.v0, self.k]
+
+    def image_sums(self, img: np.ndarray) -> np.ndarray:
+        """(n,) sums of an (H, W) image over each stixel box."""
+        return self.sums(_band_sums(img, self.sw, self.ncols, self.used))
+
+    def mean_disparity(self, disparity: np.ndarray) -> np.ndarray:
+        """(n,) mean of the valid (finite, > 0) disparities in each box, 0 where there is none."""
+        d = _band_view(disparity.astype(np.float32, copy=False), self.sw, self.ncols)[:, self.used, :]
+        valid = np.isfinite(d) & (d > 0)
+        cnt = self.sums(valid.sum(axis=2, dtype=np.float64))
+        tot = self.sums(np.where(valid, d, np.float32(0)).sum(axis=2, dtype=np.float64))
+        return np.divide(tot, cnt, out=np.zeros(len(cnt)), where=cnt > 0)
+
+
+def _metric(disp_mean: np.ndarray, rows: np.ndarray, camera: CameraModel | None) -> tuple[np.ndarray, np.ndarray]:
+    """(distance_m, height_m) of boxes ``rows`` tall at ``disp_mean``; inf and 0 without a camera
+    or a disparity."""
+    has_d = disp_mean > 0
+    distance = np.full(len(disp_mean), np.inf)
+    height = np.zeros(len(disp_mean))
+    if camera is not None and has_d.any():
+        distance[has_d] = depth_m(disp_mean[has_d], camera)
+        height[has_d] = metric_height_m(rows[has_d], disp_mean[has_d], camera)
+    return distance, height
 
 
 def uon_stixels(argmax: np.ndarray, disparity: np.ndarray | None, camera: CameraModel | None,
@@ -110,43 +195,12 @@ def uon_stixels(argmax: np.ndarray, disparity: np.ndarray | None, camera: Camera
         fraction of obstacle pixels in it; ``p_uon`` is the mean of p(obstacle) + p(background)
         (the paper's UON confidence, eq. 3) with ``probs``, else equal to ``confidence``.
     """
-    argmax = np.asarray(argmax)
-    if argmax.ndim != 2 or not np.issubdtype(argmax.dtype, np.integer):
-        raise ValueError(f"argmax must be a 2-D integer array, got {argmax.dtype} {argmax.shape}")
-    h, w = argmax.shape
-    if stixel_width < 1:
-        raise ValueError(f"stixel_width must be >= 1, got {stixel_width}")
-    if not 0.0 < obstacle_fraction <= 1.0:
-        raise ValueError(f"obstacle_fraction must be in (0, 1], got {obstacle_fraction}")
-    if not 0.0 <= min_confidence <= 1.0:
-        raise ValueError(f"min_confidence must be in [0, 1], got {min_confidence}")
-    if disparity is not None:
-        disparity = np.asarray(disparity)
-        if disparity.shape != (h, w):
-            raise ValueError(f"disparity shape {disparity.shape} != argmax shape {(h, w)}")
-        if camera is None:
-            raise ValueError("a camera model is needed to turn disparity into metres")
-        if abs(camera.width - w) > 1:
-            raise ValueError(f"camera width {camera.width} != grid width {w}; pass camera.scaled({w})")
-    if probs is not None:
-        probs = np.asarray(probs)
-        if probs.shape != (3, h, w):
-            raise ValueError(f"probs shape {probs.shape} != (3, {h}, {w})")
-
+    argmax, disparity, probs = _check_inputs(argmax, disparity, camera, stixel_width, probs,
+                                             obstacle_fraction, min_confidence)
     sw = int(stixel_width)
-    ncols = -(-w // sw)
-    band_obst = _obstacle_counts(np.ascontiguousarray(argmax), sw, ncols)
-    widths = np.minimum(sw, w - np.arange(ncols) * sw)
-    aligned = band_obst >= obstacle_fraction * widths[None, :]
-
-    # runs of the aligned label per column: +1 where a run starts, -1 one past where it ends
-    padded = np.zeros((h + 2, ncols), dtype=np.int8)
-    padded[1:-1] = aligned
-    step = np.diff(padded, axis=0).T  # (ncols, h + 1)
-    col_s, v_start = np.nonzero(step == 1)
-    col_e, v_end = np.nonzero(step == -1)  # both sorted by column, then row: runs pair up in order
-    keep = (v_end - v_start) >= max(1, int(min_rows))
-    col, v0, v1 = col_s[keep], v_start[keep], v_end[keep]
+    ncols = -(-argmax.shape[1] // sw)
+    band_obst, widths, aligned = _aligned(argmax, sw, obstacle_fraction)
+    col, v0, v1 = _runs(aligned, min_rows)
     n = len(col)
     if n == 0:
         return make_columns(0)
@@ -154,37 +208,17 @@ def uon_stixels(argmax: np.ndarray, disparity: np.ndarray | None, camera: Camera
     area = (v1 - v0) * widths[col]
     c_obst = _row_cumsum(band_obst)
     n_obst = c_obst[v1, col] - c_obst[v0, col]
-    # per-box sums only over the bands that hold stixels: `k` indexes them
-    used, k = np.unique(col, return_inverse=True)
-
-    def box_sums(bands: np.ndarray) -> np.ndarray:
-        """(H, len(used)) band sums -> (n,) sums over each stixel's rows."""
-        c = _row_cumsum(bands)
-        return c[v1, k] - c[v0, k]
-
-    disp_mean = np.zeros(n)
-    if disparity is not None:
-        d = _band_view(disparity.astype(np.float32, copy=False), sw, ncols)[:, used, :]
-        valid = np.isfinite(d) & (d > 0)
-        cnt = box_sums(valid.sum(axis=2, dtype=np.float64))
-        tot = box_sums(np.where(valid, d, np.float32(0)).sum(axis=2, dtype=np.float64))
-        disp_mean = np.divide(tot, cnt, out=np.zeros(n), where=cnt > 0)
-
+    boxes = _Boxes(col, v0, v1, sw, ncols)
+    disp_mean = np.zeros(n) if disparity is None else boxes.mean_disparity(disparity)
     if probs is not None:
-        p_obs = box_sums(_band_sums(probs[OBSTACLE], sw, ncols, used)) / area
-        p_bg = box_sums(_band_sums(probs[BACKGROUND], sw, ncols, used)) / area
+        p_obs = boxes.image_sums(probs[OBSTACLE]) / area
+        p_bg = boxes.image_sums(probs[BACKGROUND]) / area
         confidence = p_obs
         p_uon = np.clip(p_obs + p_bg, 0.0, 1.0)
     else:
         confidence = n_obst / area
         p_uon = confidence
-
-    has_d = disp_mean > 0
-    distance = np.full(n, np.inf)
-    height = np.zeros(n)
-    if disparity is not None and has_d.any():
-        distance[has_d] = depth_m(disp_mean[has_d], camera)
-        height[has_d] = metric_height_m(v1[has_d] - v0[has_d], disp_mean[has_d], camera)
+    distance, height = _metric(disp_mean, v1 - v0, camera if disparity is not None else None)
 
     cols = make_columns(
         n, u=col * sw, width=widths[col], v_top=v0, v_bottom=v1 - 1, disparity=disp_mean,

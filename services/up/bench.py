@@ -82,16 +82,8 @@ def _get_json(url: str) -> dict:
         return json.loads(r.read())
 
 
-def bench_pipeline(window_s: float = 10.0, repeats: int = 3, warmup_s: float = 5.0, width: int = 1024,
-                   height: int = 512, rate_hz: float = 10.0, start_timeout_s: float = 600.0,
-                   sets: tuple[str, ...] = ()) -> dict:
-    """Sustained fused fps and camera-to-fusion latency of the running system, synthetic source.
-
-    ``sets`` are more ``SERVICE.FIELD=JSON`` overrides for `lostcargo up` (e.g. another model file).
-    """
-    hub = f"tcp/127.0.0.1:{_free_port()}"
-    http = f"127.0.0.1:{_free_port()}"
-    work = Path(tempfile.mkdtemp(prefix="lostcargo-bench-"))
+def _up_command(hub: str, http: str, work: Path, width: int, height: int, rate_hz: float,
+                sets: tuple[str, ...]) -> list[str]:
     # the rendered scenes are kept where `lostcargo up` keeps them, so a second run starts at once
     cache = state_dir() / "synth-cache"
     cmd = [sys.executable, "-m", "services.cli", "--log-level", "WARNING", "up", "--hub", hub, "--http", http,
@@ -99,49 +91,57 @@ def bench_pipeline(window_s: float = 10.0, repeats: int = 3, warmup_s: float = 5
            "--set", f"camera.rate_hz={rate_hz}", "--set", f"camera.cache_dir={cache}"]
     for item in sets:
         cmd += ["--set", item]
-    log = open(work / "up.log", "wb")
-    proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
-                            env={**os.environ, "LOSTCARGO_API_TOKEN": "bench-" + "0" * 20})
-    listener = None
-    try:
-        deadline = time.monotonic() + start_timeout_s
-        while True:
-            if proc.poll() is not None:
-                raise RuntimeError(f"lostcargo up exited with {proc.returncode}: {(work / 'up.log').read_text()[-2000:]}")
-            try:
-                listener = listener or _Listener(hub)
-            except Exception:  # noqa: BLE001 - the hub is not up yet
-                time.sleep(0.5)
-                continue
-            with listener.lock:
-                if listener.fused:
-                    break
-            if time.monotonic() > deadline:
-                raise RuntimeError(f"no fused frame within {start_timeout_s} s; see {work / 'up.log'}")
-            time.sleep(0.5)
-        time.sleep(warmup_s)
-        windows = []
-        for _ in tqdm(range(repeats), desc="pipeline windows", unit="window"):
-            t0 = time.monotonic()
-            time.sleep(window_s)
-            windows.append((t0, time.monotonic()))
-        time.sleep(1.0)
-        status = _get_json(f"http://{http}/status")
-    finally:
-        if listener is not None:
-            listener.close()
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-        log.close()
+    return cmd
 
-    shutil.rmtree(work, ignore_errors=True)  # kept only when the run failed, for its log
-    with listener.lock:
-        fused = list(listener.fused)
-        camera = list(listener.camera)
+
+def _first_fused(proc: subprocess.Popen, hub: str, log_path: Path, timeout_s: float) -> _Listener:
+    """A listener on ``hub`` once the first fused frame has arrived; an error if `up` exits first."""
+    deadline = time.monotonic() + timeout_s
+    listener = None
+    while True:
+        if proc.poll() is not None:
+            if listener is not None:
+                listener.close()
+            raise RuntimeError(f"lostcargo up exited with {proc.returncode}: {log_path.read_text()[-2000:]}")
+        try:
+            listener = listener or _Listener(hub)
+        except Exception:  # noqa: BLE001 - the hub is not up yet
+            time.sleep(0.5)
+            continue
+        with listener.lock:
+            if listener.fused:
+                return listener
+        if time.monotonic() > deadline:
+            listener.close()
+            raise RuntimeError(f"no fused frame within {timeout_s} s; see {log_path}")
+        time.sleep(0.5)
+
+
+def _windows(window_s: float, repeats: int) -> list[tuple[float, float]]:
+    """``repeats`` measurement windows of ``window_s`` seconds, as (start, end) monotonic times."""
+    windows = []
+    for _ in tqdm(range(repeats), desc="pipeline windows", unit="window"):
+        t0 = time.monotonic()
+        time.sleep(window_s)
+        windows.append((t0, time.monotonic()))
+    return windows
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    proc.send_signal(signal.SIGTERM)
+    try:
+        proc.wait(timeout=30)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+
+
+def summarise(fused: list, camera: list, windows: list[tuple[float, float]], status: dict, rate_hz: float,
+              window_s: float) -> dict:
+    """The figures of a run from what the listener heard inside the windows and the gateway's
+    ``/status``: ``fused`` (arrival, frame_id, latency_ns, degraded, missing), ``camera``
+    (arrival, frame_id, (h, w)), arrival times on the clock of ``windows``; ``rate_hz`` and
+    ``window_s`` as the run was set."""
     fps, cam_fps, lat, degraded = [], [], [], 0
     for t0, t1 in windows:
         inside = [f for f in fused if t0 <= f[0] < t1]
@@ -160,7 +160,7 @@ def bench_pipeline(window_s: float = 10.0, repeats: int = 3, warmup_s: float = 5
         "fused_fps_median": round(float(np.median(fps)), 2),
         "fused_fps_windows": [round(x, 2) for x in fps],
         "window_s": window_s,
-        "repetitions": repeats,
+        "repetitions": len(windows),
         "camera_to_fusion_p50_ms": round(float(np.percentile(lat_a, 50)), 1) if lat_a.size else None,
         "camera_to_fusion_p95_ms": round(float(np.percentile(lat_a, 95)), 1) if lat_a.size else None,
         "fused_frames_measured": int(lat_a.size),
@@ -170,8 +170,41 @@ def bench_pipeline(window_s: float = 10.0, repeats: int = 3, warmup_s: float = 5
         "stage_age_p50_ms": {k: round(v["age_p50_ms"], 1) for k, v in stages.items() if v.get("messages")},
         "services_down": sorted(n for n, s in services.items() if not s.get("up")),
         "services_given_up": sorted(n for n, s in services.items() if s.get("gave_up")),
-        "target_fused_fps": 8.0,
     }
+
+
+def bench_pipeline(window_s: float = 10.0, repeats: int = 3, warmup_s: float = 5.0, width: int = 1024,
+                   height: int = 512, rate_hz: float = 10.0, start_timeout_s: float = 600.0,
+                   sets: tuple[str, ...] = ()) -> dict:
+    """Sustained fused fps and camera-to-fusion latency of the running system, synthetic source.
+
+    ``sets`` are more ``SERVICE.FIELD=JSON`` overrides for `lostcargo up` (e.g. another model file).
+    """
+    hub = f"tcp/127.0.0.1:{_free_port()}"
+    http = f"127.0.0.1:{_free_port()}"
+    work = Path(tempfile.mkdtemp(prefix="lostcargo-bench-"))
+    log = open(work / "up.log", "wb")
+    proc = subprocess.Popen(_up_command(hub, http, work, width, height, rate_hz, sets), stdout=log,
+                            stderr=subprocess.STDOUT, start_new_session=True,
+                            env={**os.environ, "LOSTCARGO_API_TOKEN": "bench-" + "0" * 20})
+    listener = None
+    try:
+        listener = _first_fused(proc, hub, work / "up.log", start_timeout_s)
+        time.sleep(warmup_s)
+        windows = _windows(window_s, repeats)
+        time.sleep(1.0)
+        status = _get_json(f"http://{http}/status")
+    finally:
+        if listener is not None:
+            listener.close()
+        _stop(proc)
+        log.close()
+
+    shutil.rmtree(work, ignore_errors=True)  # kept only when the run failed, for its log
+    with listener.lock:
+        fused = list(listener.fused)
+        camera = list(listener.camera)
+    return {**summarise(fused, camera, windows, status, rate_hz, window_s), "target_fused_fps": 8.0}
 
 
 if __name__ == "__main__":

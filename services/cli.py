@@ -37,32 +37,14 @@ def build_parser() -> argparse.ArgumentParser:
     for name, (module, help_text) in COMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
         p.set_defaults(_module=module)
-        mod = _load(module)
-        if mod is not None:
-            mod.add_arguments(p)
-        else:
-            p.add_argument("rest", nargs=argparse.REMAINDER)
+        importlib.import_module(module).add_arguments(p)
     return parser
-
-
-def _load(module: str):
-    # only a missing command module is "not built yet"; any other import error is a real bug
-    try:
-        return importlib.import_module(module)
-    except ModuleNotFoundError as exc:
-        if exc.name and module.startswith(exc.name):
-            return None
-        raise
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    mod = _load(args._module)
-    if mod is None:
-        print(f"lostcargo {args.command}: not built yet ({args._module} does not exist)", file=sys.stderr)
-        return 2
-    return int(mod.run(args) or 0)
+    return int(importlib.import_module(args._module).run(args) or 0)
 
 
 if __name__ == "__main__":

@@ -27,7 +27,7 @@ PROCESSES: dict[str, ProcessSpec] = {
 
 
 def load_node(name: str):
-    """The Service class of process ``name``; a clear error when it is unknown or not built."""
+    """The Service class of process ``name``; a clear error when it is unknown."""
     try:
         spec = PROCESSES[name]
     except KeyError:

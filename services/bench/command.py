@@ -23,6 +23,7 @@ SECTIONS: dict[str, str] = {
     "fusion": "services.fusion.bench:bench_fusion",
     "stixels": "services.stixels.bench:bench_stixels",
     "pipeline": "services.up.bench:bench_pipeline",
+    "gateway": "services.bench.gateway:bench_gateway",
     "network": "services.deploy.bench:bench_network",
     "synth": "services.camera.bench:bench_synth",
 }
@@ -52,10 +53,7 @@ def machine() -> dict:
 
 def run_section(name: str) -> dict:
     module, _, func = SECTIONS[name].partition(":")
-    try:
-        fn = getattr(importlib.import_module(module), func)
-    except (ModuleNotFoundError, AttributeError) as exc:
-        return {"skipped": f"not in this build ({exc})"}
+    fn = getattr(importlib.import_module(module), func)
     t0 = time.perf_counter()
     result = fn()
     result["section_wall_s"] = round(time.perf_counter() - t0, 2)

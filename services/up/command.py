@@ -32,7 +32,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="state of this node for every process: config store, token, caches "
                              "(default $LOSTCARGO_STATE_DIR or ~/.local/state/lostcargo)")
     parser.add_argument("--only", action="append", default=None, metavar="SERVICE",
-                        help="start only these services, repeatable (default every service of this build)")
+                        help="start only these services, repeatable (default every service)")
     parser.add_argument("--set", action="append", default=[], metavar="SERVICE.FIELD=JSON",
                         help="config override for one service, e.g. --set camera.rate_hz=5 (repeatable)")
     parser.add_argument("--no-camera", action="store_true",
@@ -84,9 +84,9 @@ def service_sets(items: list[str], services: list[str]) -> dict[str, list[str]]:
     return out
 
 
-def chosen_services(args: argparse.Namespace, built: list[str]) -> list[str]:
-    """The services to start: ``--only`` or every built one, less the camera under ``--no-camera``."""
-    return [s for s in (args.only or built) if not (args.no_camera and s == "camera")]
+def chosen_services(args: argparse.Namespace, known: list[str]) -> list[str]:
+    """The services to start: ``--only`` or every known one, less the camera under ``--no-camera``."""
+    return [s for s in (args.only or known) if not (args.no_camera and s == "camera")]
 
 
 def build_children(args: argparse.Namespace, services: list[str], log_level: str) -> list[ChildSpec]:
@@ -187,11 +187,11 @@ def run(args: argparse.Namespace) -> int:
     from services.gateway.command import parse_http
     from services.gateway.settings import GatewaySettings
     from services.gateway.token import TOKEN_ENV, TokenFileError, resolve_token
-    built = registry.available()
-    services = chosen_services(args, built)
-    missing = [s for s in services if s not in built]
-    if missing:
-        print(f"lostcargo up: not in this build: {', '.join(missing)} (built: {', '.join(built)})", file=sys.stderr)
+    known = list(registry.PROCESSES)
+    services = chosen_services(args, known)
+    unknown = [s for s in services if s not in known]
+    if unknown:
+        print(f"lostcargo up: unknown service(s) {', '.join(unknown)}; known: {', '.join(known)}", file=sys.stderr)
         return 2
     hub_host, hub_port = parse_endpoint(args.hub)
     if port_open(hub_host, hub_port):

@@ -126,19 +126,6 @@ def test_acl_config_only_from_the_gateway_node_and_camera_frames_only_from_the_c
 
 
 # ---- the real pipeline over three nodes ------------------------------------------------------------------
-def _pipeline_missing() -> str | None:
-    import importlib.util
-
-    from services import registry
-
-    missing = [s for s in registry.PROCESSES if s not in registry.available()]
-    if missing:
-        return f"service nodes not built yet: {', '.join(missing)}"
-    if importlib.util.find_spec("services.gateway.main") is None:
-        return "the gateway (services/gateway/main.py) is not built yet"
-    return None
-
-
 def _uon_model(tmp_path) -> str:
     """The shipped model, else an untrained export: this test is about the transport, not the weights."""
     from services.uon.config import DEFAULT_MODEL, resolve_model_path
@@ -164,9 +151,6 @@ ALL_SERVICES = ["camera", "stereo", "fpht", "uon", "fusion"]
 @pytest.mark.slow
 @pytest.mark.parametrize("secure", [False, True], ids=["tcp", "mtls-acl"])
 def test_pipeline_on_three_nodes_survives_a_pulled_cable(request, tmp_path_factory, tmp_path, secure):
-    reason = _pipeline_missing()
-    if reason:
-        pytest.skip(reason)
     lab, procs = make_lab(request, tmp_path_factory, ["central", "sensor", "gpu"])
     security = {}
     if secure:  # the shipped per-node configs: mutual TLS between nodes and the fleet's access control

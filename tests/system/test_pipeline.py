@@ -24,7 +24,6 @@ from proto import messages as m
 from proto import streams
 from proto.codec import decode_obj
 from proto.schema import decode
-from services import registry
 from services.common.bus import BusOptions, open_session
 from tests.conftest import Processes, wait_for
 from tests.system.up import start_up
@@ -39,22 +38,10 @@ UP_ARGS = ["--set", "camera.synth_width=512", "--set", "camera.synth_height=256"
            "--set", "fusion.deadline_ms=3000"]
 
 
-# another UON model file for these tests (e.g. an untrained export while no trained one exists)
+# another UON model file for these tests (e.g. one being trained)
 MODEL_ENV = "LOSTCARGO_TEST_UON_MODEL"
 if os.environ.get(MODEL_ENV):
     UP_ARGS += ["--set", f"uon.model_path={os.environ[MODEL_ENV]}"]
-
-
-def _preconditions() -> str | None:
-    missing = [s for s in SERVICES if s not in registry.available()]
-    if missing:
-        return f"node not in this build yet: {', '.join(missing)}"
-    model = os.environ.get(MODEL_ENV) or registry.load_node("uon").config_model().model_dump().get("model_path")
-    if model and not Path(model).is_absolute():
-        model = str(Path(__file__).resolve().parents[2] / model)
-    if model and not Path(model).exists():
-        return f"UON model {model} does not exist yet (lostcargo train exports it; or set {MODEL_ENV})"
-    return None
 
 
 class Tap:
@@ -109,9 +96,6 @@ class Tap:
 
 @pytest.fixture(scope="module")
 def system(tmp_path_factory):
-    reason = _preconditions()
-    if reason:
-        pytest.skip(reason)
     SYNTH_CACHE.mkdir(exist_ok=True)
     base = tmp_path_factory.mktemp("system")
     procs = Processes(base)

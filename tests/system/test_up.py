@@ -12,7 +12,6 @@ import time
 
 import pytest
 
-from services import registry
 from tests.conftest import wait_for
 from tests.system.up import process_gone, start_up
 
@@ -22,9 +21,6 @@ NEEDED = ("stereo", "fusion")
 
 
 def test_supervised_restarts_config_persistence_and_clean_stop(procs, tmp_path):
-    missing = [n for n in NEEDED if n not in registry.available()]
-    if missing:
-        pytest.skip(f"node not in this build yet: {', '.join(missing)}")
     up = start_up(procs, tmp_path / "state", "--only", "stereo", "--only", "fusion")
     wait_for(lambda: all(up.status()["services"].get(s, {}).get("up") for s in (*NEEDED, "gateway", "supervisor",
                                                                               "router")),

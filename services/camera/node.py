@@ -7,7 +7,7 @@ import time
 
 from proto import messages as m
 from services.camera.config import CameraConfig
-from services.camera.sources import open_source
+from services.camera.sources import open_source, stereo_message
 from services.common.runtime import Service
 
 
@@ -67,11 +67,7 @@ class CameraNode(Service):
         self.next_due = self.next_due + period if now - self.next_due < period else now + period
 
     def to_message(self, frame) -> m.StereoFrame:
-        gt = None
-        if self.config.ground_truth and frame.labels is not None and frame.instances is not None:
-            gt = m.GroundTruth(labels=frame.labels, instances=frame.instances, disparity=frame.disparity)
-        header = m.Header(source=str(frame.ref.name), frame_id=self.frame_id, stamp_ns=time.time_ns())
-        return m.StereoFrame(header=header, camera=frame.camera, left=frame.left, right=frame.right, ground_truth=gt)
+        return stereo_message(frame, self.frame_id, time.time_ns(), self.config.ground_truth)
 
     def status_extra(self) -> dict:
         return {"cached_frames": self.source.available() if hasattr(self, "source") else 0,

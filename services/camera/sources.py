@@ -13,6 +13,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+from proto import messages as m
 from services.camera.config import CameraConfig
 from services.camera.laf import LafDataset, LafError, LafFrame, frame_paths
 from services.common.paths import state_dir
@@ -20,6 +21,16 @@ from services.common.paths import state_dir
 log = logging.getLogger(__name__)
 
 SYNTH_SPLIT = "test"
+
+
+def stereo_message(frame: LafFrame, frame_id: int, stamp_ns: int, ground_truth: bool = True) -> m.StereoFrame:
+    """The camera.stereo message of one source frame (what the camera publishes and what the
+    offline pipeline replays); ground truth rides along when asked for and the frame has it."""
+    gt = None
+    if ground_truth and frame.labels is not None and frame.instances is not None:
+        gt = m.GroundTruth(labels=frame.labels, instances=frame.instances, disparity=frame.disparity)
+    header = m.Header(source=str(frame.ref.name), frame_id=frame_id, stamp_ns=stamp_ns)
+    return m.StereoFrame(header=header, camera=frame.camera, left=frame.left, right=frame.right, ground_truth=gt)
 
 
 class LafSource:

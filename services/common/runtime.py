@@ -23,7 +23,7 @@ import signal
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import Any, Callable, ClassVar
 
 import zenoh
 from pydantic import BaseModel, ValidationError
@@ -111,6 +111,8 @@ class Service:
     config_model: ClassVar[type[BaseModel]]
     inputs: ClassVar[list[Input]] = []
     idle_wait_s: ClassVar[float] = 0.05  # how long the loop waits for a message before calling tick()
+    # the clock of the nodes' deadlines (joins, pacing); tests set a fake one on the instance
+    clock: Callable[[], float] = staticmethod(time.monotonic)
 
     def __init__(self, session: zenoh.Session, *, vehicle: str = streams.DEFAULT_VEHICLE,
                  instance: str | None = None, config: BaseModel | dict | None = None):

@@ -73,12 +73,17 @@ def parse_methods(raw: list[str] | None, available: list[str]) -> list[str]:
 
 
 def make_detector(pipe):
-    """frame → FrameResult in the label image's pixels."""
+    """frame → FrameResult in the label image's pixels: the frame replayed through the services'
+    steps as the camera would publish it (frame ids in evaluation order)."""
+    from services.camera.sources import stereo_message
     from services.eval.runner import FrameResult, upsample_score
 
+    counter = iter(range(1 << 62))
+
     def detect(frame):
-        r = pipe.run(frame.left, frame.right, frame.camera)
-        score = upsample_score(r.probs[1], frame.labels.shape) if r.probs is not None else None
+        r = pipe.run_frame(stereo_message(frame, next(counter), 0, ground_truth=False))
+        score = r.obstacle_score()
+        score = upsample_score(score, frame.labels.shape) if score is not None else None
         return FrameResult(methods=r.methods, candidates=r.candidates, obstacle_score=score,
                            timings_ms=r.timings_ms)
 

@@ -1,26 +1,20 @@
 """The fpht process: stereo frame + its disparity in, FPHT stixels (input pixels) out.
 
-The two inputs arrive separately; recent stereo frames wait in a small table keyed by
-(source, frame_id) until their disparity comes (and a disparity that overtakes its frame waits
-for it). A disparity whose frame is gone is given up with a FrameDropped record.
+The two inputs arrive separately and are joined by (source, frame_id) in the services' one
+pairing helper; a frame whose partner does not come within ``PAIR_WAIT_S`` (or that is pushed
+out by newer frames) is given up with a FrameDropped record naming what was missing.
 """
 
 from __future__ import annotations
 
-import collections
-import time
-
-from proto import messages as m
+from services.common.join import ClosedFrame, FrameJoin
 from services.common.runtime import Input, Service
-from services.common.stixels import scale_columns
 from services.fpht.config import FphtConfig
-from services.fpht.detector import detect
+from services.fpht.step import fpht_step
 
-KEEP_FRAMES = 8  # stereo frames (and early disparities) held while waiting for their partner
-
-
-def _key(header: m.Header) -> tuple[str, int]:
-    return header.source, header.frame_id
+KEEP_FRAMES = 8  # frames (or early disparities) held while waiting for their partner
+PAIR_WAIT_S = 2.0  # far longer than SGM takes: a partner later than this was skipped upstream
+_PARTS = ("frame", "disparity")
 
 
 class FphtNode(Service):
@@ -30,45 +24,27 @@ class FphtNode(Service):
     inputs = [Input("camera.stereo", depth=4), Input("stereo.disparity", depth=2)]
 
     def setup(self) -> None:
-        self.frames: collections.OrderedDict[tuple[str, int], m.StereoFrame] = collections.OrderedDict()
-        self.early: collections.OrderedDict[tuple[str, int], m.Disparity] = collections.OrderedDict()
-        self.newest_frame_id = -1
+        self.join = FrameJoin(_PARTS, PAIR_WAIT_S, KEEP_FRAMES)
 
     def on_config(self, new: FphtConfig) -> None:
         """Every FphtConfig is usable as validated; the next frame runs with it."""
 
     def handle(self, stream: str, msg) -> None:
-        if stream == "camera.stereo":
-            key = _key(msg.header)
-            disp = self.early.pop(key, None)
-            if disp is not None:
-                self.process(msg, disp)
-                return
-            self.frames[key] = msg
-            self.newest_frame_id = max(self.newest_frame_id, msg.header.frame_id)
-            while len(self.frames) > KEEP_FRAMES:
-                self.frames.popitem(last=False)
-            return
-        key = _key(msg.header)
-        frame = self.frames.pop(key, None)
-        if frame is not None:
-            self.process(frame, msg)
-        elif msg.header.frame_id > self.newest_frame_id:
-            self.early[key] = msg  # the disparity overtook its stereo frame
-            while len(self.early) > KEEP_FRAMES:
-                _, old = self.early.popitem(last=False)
-                self.drop(old.header, "stereo frame never arrived")
-        else:
-            self.drop(msg.header, "stereo frame for this disparity is no longer held (skipped or too old)")
+        part = "frame" if stream == "camera.stereo" else "disparity"
+        self._process(self.join.add(part, (msg.header.source, msg.header.frame_id), msg, self.clock()))
 
-    def process(self, frame: m.StereoFrame, disp: m.Disparity) -> None:
-        t0 = time.perf_counter()
-        cols = detect(frame.left, frame.right, disp.disparity, disp.camera, self.config)
-        sx = frame.camera.width / disp.camera.width
-        stixel_width = max(int(round(self.config.stixel_width_px * sx)), 1)
-        out = m.StixelFrame.from_columns(frame.header, "fpht", stixel_width, scale_columns(cols, sx),
-                                         method="fpht", compute_ms=(time.perf_counter() - t0) * 1e3)
-        self.publish("fpht.stixels", out)
+    def tick(self) -> None:
+        self._process(self.join.expire(self.clock()))
+
+    def _process(self, closed: list[ClosedFrame]) -> None:
+        for c in closed:
+            if c.complete:
+                self.publish("fpht.stixels", fpht_step(c.parts["frame"], c.parts["disparity"], self.config))
+                continue
+            have = next(iter(c.parts.values()))
+            why = "disparity never arrived" if "frame" in c.parts else "stereo frame for this disparity never arrived"
+            self.drop(have.header, f"{why} ({c.reason})")
 
     def status_extra(self) -> dict:
-        return {"held_frames": len(getattr(self, "frames", {})), "early_disparities": len(getattr(self, "early", {}))}
+        join = getattr(self, "join", None)
+        return {"held_frames": len(join) if join else 0, "late_parts": join.late if join else 0}

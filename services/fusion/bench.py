@@ -19,7 +19,7 @@ from proto import messages as m
 from services.common.stixels import make_columns
 from services.fusion import core
 from services.fusion.config import FusionConfig
-from services.fusion.frame import fuse_parts
+from services.fusion.frame import fuse
 
 W, H, IN_W = 1024, 512, 2048
 
@@ -77,7 +77,7 @@ def bench_fusion(repeat: int = 50) -> dict:
     }
 
     def node_frame():
-        fuse_parts(parts, [], cfg)
+        fuse(parts, [], cfg).message
 
     return {
         "fusion_core_ms": round(_median_ms(in_memory, repeat), 3),

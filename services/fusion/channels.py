@@ -1,10 +1,11 @@
-"""The real channels of the in-process pipeline: SGM, UON (network + stixels) and FPHT, each built
-once from its service's config and wrapped in the call shapes :class:`services.fusion.pipeline.Pipeline`
-expects. Heavy imports (onnxruntime) happen here, when a pipeline is built.
+"""The real steps of the in-process pipeline (SGM, UON, FPHT), each built once from its service's
+config exactly as the service builds it. Heavy imports (onnxruntime) happen here, when a pipeline
+is built.
 """
 
 from __future__ import annotations
 
+import functools
 import importlib.util
 import logging
 
@@ -12,45 +13,31 @@ import logging
 log = logging.getLogger(__name__)
 
 
-def build_channels(model_path: str | None, *, stereo_cfg=None, uon_cfg=None, fpht_cfg=None,
-                   threads: int | None = None, providers: list[str] | None = None,
-                   baselines: bool = True, processing_width: int | None = None) -> dict:
-    """Keyword arguments for ``Pipeline(...)``: stereo, uon, uon_stixels, fpht, extra."""
+def build_steps(model_path: str | None, *, stereo_cfg=None, uon_cfg=None, fpht_cfg=None,
+                threads: int | None = None, providers: list[str] | None = None,
+                baselines: bool = True, processing_width: int | None = None) -> dict:
+    """Keyword arguments for ``Pipeline(...)``: stereo, uon, fpht, extra."""
     from services.fpht.config import FphtConfig
-    from services.fpht.detector import detect as fpht_detect
+    from services.fpht.step import fpht_step
     from services.stereo.config import StereoConfig
-    from services.stereo.sgm import compute_disparity, make_matcher
+    from services.stereo.step import StereoStep
     from services.uon.config import UonConfig
-    from services.uon.inference import UonModel
-    from services.uon.pipeline import stixels_on_grid
+    from services.uon.step import UonStep
 
     stereo_cfg = stereo_cfg or StereoConfig()
     uon_cfg = uon_cfg or UonConfig()
     if processing_width is not None:
         stereo_cfg = StereoConfig.model_validate({**stereo_cfg.model_dump(), "processing_width": processing_width})
         uon_cfg = UonConfig.model_validate({**uon_cfg.model_dump(), "input_width": processing_width})
+    if model_path is not None:
+        uon_cfg = UonConfig.model_validate({**uon_cfg.model_dump(), "model_path": str(model_path)})
+    if threads is not None:
+        uon_cfg = UonConfig.model_validate({**uon_cfg.model_dump(), "intra_op_threads": threads})
+    if providers is not None:
+        uon_cfg = UonConfig.model_validate({**uon_cfg.model_dump(), "providers": providers})
     fpht_cfg = fpht_cfg or FphtConfig()
-    matcher = make_matcher(stereo_cfg)
-
-    def stereo(left, right, camera):
-        return compute_disparity(left, right, camera, stereo_cfg, matcher)
-
-    path = model_path or str(uon_cfg.resolved_model_path())
-    intra = threads if threads is not None else uon_cfg.intra_op_threads
-    model = UonModel(path, providers=providers or uon_cfg.providers, threads=(intra, uon_cfg.inter_op_threads),
-                     input_width=uon_cfg.input_width)
-
-    def uon(left):
-        return model.predict(left)
-
-    def stixels_uon(probs, disparity, camera):
-        return stixels_on_grid(probs, disparity, camera, uon_cfg)
-
-    def fpht(left, right, disparity, camera):
-        return fpht_detect(left, right, disparity, camera, fpht_cfg)
-
-    extra = _baselines() if baselines else {}
-    return {"stereo": stereo, "uon": uon, "uon_stixels": stixels_uon, "fpht": fpht, "extra": extra}
+    return {"stereo": StereoStep(stereo_cfg), "uon": UonStep(uon_cfg),
+            "fpht": functools.partial(fpht_step, cfg=fpht_cfg), "extra": _baselines() if baselines else {}}
 
 
 def _baselines() -> dict:

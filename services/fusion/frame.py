@@ -13,6 +13,8 @@ fuse and :class:`NothingToFuse` says why.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from proto import messages as m
@@ -51,8 +53,17 @@ def header_of(parts: dict) -> m.Header:
     raise ValueError("a joined frame without any message")
 
 
-def fuse_parts(parts: dict, missing: list[str], cfg: FusionConfig) -> m.StixelFrame:
-    """One fused :class:`StixelFrame` (producer "fusion", method "prob") from a joined frame.
+@dataclass
+class Fused:
+    """The fusion of one frame: the published message and what it was made from (input pixels)."""
+
+    message: m.StixelFrame  # producer "fusion", method "prob": the candidates above p_thresh
+    candidates_or: dict  # the OR list (paper §III-C), before any cue
+    candidates: dict  # the OR list with p_uon, p_fpht, p_disp and the fused confidence
+
+
+def fuse(parts: dict, missing: list[str], cfg: FusionConfig) -> Fused:
+    """Fuse a joined frame; what the fusion node publishes is ``.message``.
 
     Args:
         parts: join part name (``PARTS`` keys, plus ``"camera"``) → decoded message.
@@ -65,20 +76,8 @@ def fuse_parts(parts: dict, missing: list[str], cfg: FusionConfig) -> m.StixelFr
     uon = columns_of(parts["uon"]) if "uon" in parts else empty
     fpht = columns_of(parts["fpht"]) if "fpht" in parts else empty
     cands = core.fuse_or(uon, fpht, cfg)
-
-    disp_msg, hm_msg = parts.get("disparity"), parts.get("heatmap")
-    disparity = probs = camera = None
-    in_w = _input_width(parts)
-    if disp_msg is not None:
-        disparity = np.asarray(disp_msg.disparity, np.float32)
-        camera = disp_msg.camera
-        grid_w = disparity.shape[1]
-        probs = probs_at(hm_msg.probs, disparity.shape) if hm_msg is not None else None
-    elif hm_msg is not None:
-        probs = hm_msg.probs
-        grid_w = probs.shape[2]
-    else:
-        grid_w = in_w
+    probs, disparity, camera, grid_w = _cue_inputs(parts)
+    in_w = _input_width(parts) or grid_w
     scale = (in_w / grid_w) if (in_w and grid_w) else 1.0
     grid = scale_columns(cands, 1.0 / scale) if scale != 1.0 else cands
     scored = core.score_candidates(cands, probs, disparity, camera, cfg, grid_cols=grid)
@@ -86,7 +85,19 @@ def fuse_parts(parts: dict, missing: list[str], cfg: FusionConfig) -> m.StixelFr
     sw = max((parts[k].stixel_width for k in ("fpht", "uon") if k in parts), default=0)
     valid = header.valid and all(p.header.valid for p in parts.values())
     out_header = m.Header(source=header.source, frame_id=header.frame_id, stamp_ns=header.stamp_ns, valid=valid)
-    return m.StixelFrame.from_columns(
-        out_header, "fusion", sw, kept, method="prob", degraded=bool(missing),
-        missing=[PARTS[p] for p in missing],
-    )
+    message = m.StixelFrame.from_columns(out_header, "fusion", sw, kept, method="prob", degraded=bool(missing),
+                                         missing=[PARTS[p] for p in missing])
+    return Fused(message=message, candidates_or=cands, candidates=scored)
+
+
+def _cue_inputs(parts: dict):
+    """(probs, disparity, camera, grid width) the cues are computed on: the disparity's grid, or
+    without a disparity the heat map's (quantised probabilities are read as they are)."""
+    disp_msg, hm_msg = parts.get("disparity"), parts.get("heatmap")
+    if disp_msg is not None:
+        disparity = np.asarray(disp_msg.disparity, np.float32)
+        probs = probs_at(hm_msg.probs, disparity.shape) if hm_msg is not None else None
+        return probs, disparity, disp_msg.camera, disparity.shape[1]
+    if hm_msg is not None:
+        return hm_msg.probs, None, None, hm_msg.probs.shape[2]
+    return None, None, None, None

@@ -12,8 +12,8 @@ from typing import Any
 
 from services.common.runtime import Input, Service
 from services.fusion.config import FusionConfig
-from services.fusion.frame import CAMERA_PART, PARTS, STREAM_TO_PART, NothingToFuse, fuse_parts, header_of
-from services.fusion.join import ClosedFrame, FrameJoin
+from services.fusion.frame import CAMERA_PART, PARTS, STREAM_TO_PART, NothingToFuse, fuse, header_of
+from services.common.join import ClosedFrame, FrameJoin
 
 # queues deep enough that a short stall does not lose a frame's part (a loss is counted as skipped)
 _DEPTH = 8
@@ -40,11 +40,11 @@ class FusionNode(Service):
     def handle(self, stream: str, msg: Any) -> None:
         part = CAMERA_PART if stream == "camera.stereo" else STREAM_TO_PART[stream]
         frame_key = (msg.header.source, msg.header.frame_id)
-        for closed in self.join.add(part, frame_key, msg, time.monotonic()):
+        for closed in self.join.add(part, frame_key, msg, self.clock()):
             self._emit(closed)
 
     def tick(self) -> None:
-        for closed in self.join.expire(time.monotonic()):
+        for closed in self.join.expire(self.clock()):
             self._emit(closed)
 
     def teardown(self) -> None:
@@ -58,7 +58,7 @@ class FusionNode(Service):
     def _emit(self, closed: ClosedFrame) -> None:
         t0 = time.perf_counter()
         try:
-            out = fuse_parts(closed.parts, closed.missing, self.config)
+            out = fuse(closed.parts, closed.missing, self.config).message
         except NothingToFuse as exc:
             self.outcomes["dropped"] += 1
             self.drop(header_of(closed.parts), str(exc))

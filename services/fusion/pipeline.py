@@ -1,12 +1,14 @@
-"""The whole detection pipeline in one process, on one stereo pair (used by `detect` and `eval`).
+"""The running system's steps replayed in one process, frame by frame (used by `detect` and `eval`).
 
-It calls the same pure functions the services run (SGM, UON inference and stixels, FPHT, fusion),
-so offline figures are those of the running system. All detectors work on the disparity's grid
-(the processing resolution); results come back on that grid and scaled to input pixels.
+Each service's node calls one pure step (message in → message out); this module calls the same
+steps in the order the bus connects them: camera frame → stereo → disparity; frame → UON heat map;
+heat map + disparity → UON stixels; frame + disparity → FPHT stixels; all of them → fusion. The
+messages produced are those the nodes publish, so the numbers of the evaluation are the numbers
+of the running system (tests/system/test_one_path.py compares the two over a real bus).
 
-Methods (names as in the evaluation): ``fpht``, ``uon``, ``fusion-and``, ``fusion-or``,
-``fusion-prob`` (above ``p_thresh``); ``candidates`` holds every Fusion-Prob candidate with its
-confidence (for threshold sweeps).
+Methods (names as in the evaluation), all in input-image pixels: ``fpht`` and ``uon`` (the
+channels' stixel messages), ``fusion-and``, ``fusion-or`` and ``fusion-prob`` (the fused message);
+``candidates`` holds every Fusion-Prob candidate with its confidence (for threshold sweeps).
 """
 
 from __future__ import annotations
@@ -17,59 +19,58 @@ from typing import Callable
 
 import numpy as np
 
-from proto.messages import CameraModel
+from proto import messages as m
 from services.common.stixels import make_columns, scale_columns
 from services.fusion import core
 from services.fusion.config import FusionConfig
-from services.uon.inference import probs_at
+from services.fusion.frame import CAMERA_PART, Fused, columns_of, fuse
+from services.uon.inference import dequantise, probs_at
 
 METHODS = ("fpht", "uon", "fusion-and", "fusion-or", "fusion-prob")
 # Fusion-Prob with the clustering prior pulling FPHT's cue towards neutral instead of towards
 # "free space" (FusionConfig.fpht_prior_mode); evaluated beside the paper's reading
 PROB_VARIANTS = {"fusion-prob-shrink": {"fpht_prior_mode": "shrink"}}
+OFFLINE_SOURCE = "offline"  # header source of a pair given without a camera frame (detect)
 
 
 @dataclass
 class PipelineResult:
-    disparity: np.ndarray  # (h, w) float32 px on the processing grid, 0 invalid
-    camera_proc: CameraModel
-    probs: np.ndarray | None  # (3, h, w) float32 on the processing grid
-    methods_proc: dict[str, dict]  # method → columns on the processing grid
-    candidates_proc: dict  # every Fusion-Prob candidate (confidence set), processing grid
-    scale: float  # input width / processing width
+    disparity: m.Disparity
+    heatmap: m.HeatMap | None
+    stixels: dict[str, m.StixelFrame]  # "uon", "fpht", "fusion": the messages the nodes publish
+    fused: Fused
+    methods: dict[str, dict]  # method → stixel columns in input pixels
     timings_ms: dict[str, float] = field(default_factory=dict)
 
     @property
-    def methods(self) -> dict[str, dict]:
-        """Method → columns in input-image pixels."""
-        return {k: scale_columns(v, self.scale) for k, v in self.methods_proc.items()}
-
-    @property
     def candidates(self) -> dict:
-        return scale_columns(self.candidates_proc, self.scale)
+        """Every Fusion-Prob candidate with its cues and confidence, input pixels."""
+        return self.fused.candidates
+
+    def obstacle_score(self) -> np.ndarray | None:
+        """UON's p(obstacle) as published (the heat map's grid), float32, or None without UON."""
+        return None if self.heatmap is None else dequantise(self.heatmap.probs[1])
 
 
 class Pipeline:
-    """The channels, built once, and :meth:`run` per pair.
+    """The steps, built once, and :meth:`run_frame` per camera frame.
 
-    Each channel is a callable so tests and partial builds can replace one:
-
-    * ``stereo(left, right, camera) -> (disparity, camera_proc)``
-    * ``uon(left) -> probs (3, H, W)`` on any grid (resized to the disparity's here)
-    * ``uon_stixels(probs, disparity, camera_proc) -> columns``
-    * ``fpht(left, right, disparity, camera_proc) -> columns``
+    * ``stereo(frame) -> Disparity`` (:class:`services.stereo.step.StereoStep`)
+    * ``uon``: an object with ``heatmap(frame) -> Heat`` and ``stixels(heat, disparity) -> StixelFrame``
+      (:class:`services.uon.step.UonStep`), or None
+    * ``fpht(frame, disparity) -> StixelFrame`` (:func:`services.fpht.step.fpht_step` bound to its
+      config), or None
     * ``extra``: further baselines ``name -> fn(left, right, disparity, camera_proc, probs) -> columns``
+      on the disparity's grid
 
-    ``prob_variants`` (name → FusionConfig field overrides) adds Fusion-Prob results scored with
-    other settings from the same candidates (cheap: the detectors run once).
+    ``prob_variants`` (name → FusionConfig field overrides) adds Fusion-Prob results fused with
+    other settings from the same channel messages (cheap: the detectors run once).
     """
 
-    def __init__(self, stereo: Callable, uon: Callable | None, uon_stixels: Callable | None,
-                 fpht: Callable | None, fusion: FusionConfig | None = None,
+    def __init__(self, stereo: Callable, uon=None, fpht: Callable | None = None, fusion: FusionConfig | None = None,
                  extra: dict[str, Callable] | None = None, prob_variants: dict[str, dict] | None = None) -> None:
         self.stereo = stereo
         self.uon = uon
-        self.uon_stixels = uon_stixels
         self.fpht = fpht
         self.fusion = fusion or FusionConfig()
         self.extra = dict(extra or {})
@@ -81,63 +82,64 @@ class Pipeline:
               fusion_cfg: FusionConfig | None = None, threads: int | None = None,
               providers: list[str] | None = None, baselines: bool = True,
               processing_width: int | None = None, prob_variants: dict[str, dict] | None = None) -> "Pipeline":
-        """The pipeline of the real services (imports here: onnxruntime is slow to import).
+        """The steps of the real services (imports here: onnxruntime is slow to import).
 
         ``processing_width`` overrides the stereo and UON configs' widths (one grid for both).
         """
-        from services.fusion.channels import build_channels
+        from services.fusion.channels import build_steps
 
-        channels = build_channels(model_path, stereo_cfg=stereo_cfg, uon_cfg=uon_cfg, fpht_cfg=fpht_cfg,
-                                  threads=threads, providers=providers, baselines=baselines,
-                                  processing_width=processing_width)
-        return cls(fusion=fusion_cfg, prob_variants=prob_variants, **channels)
+        steps = build_steps(model_path, stereo_cfg=stereo_cfg, uon_cfg=uon_cfg, fpht_cfg=fpht_cfg, threads=threads,
+                            providers=providers, baselines=baselines, processing_width=processing_width)
+        return cls(fusion=fusion_cfg, prob_variants=prob_variants, **steps)
 
-    def run(self, left: np.ndarray, right: np.ndarray, camera: CameraModel) -> PipelineResult:
+    def run(self, left: np.ndarray, right: np.ndarray, camera: m.CameraModel) -> PipelineResult:
         """Detect on one rectified pair; ``camera`` describes the input images."""
+        header = m.Header(source=OFFLINE_SOURCE, frame_id=0, stamp_ns=time.time_ns())
+        return self.run_frame(m.StereoFrame(header=header, camera=camera, left=left, right=right))
+
+    def run_frame(self, frame: m.StereoFrame) -> PipelineResult:
+        """Every step on one camera frame, in the order the bus connects them."""
         t: dict[str, float] = {}
-        t0 = time.perf_counter()
-        disparity, cam = self.stereo(left, right, camera)
-        t["stereo"] = _ms(t0)
-        grid = disparity.shape
-        empty = make_columns(0)
-
-        probs = None
-        uon_cols = empty
+        disp = _timed(t, "stereo", self.stereo, frame)
+        parts: dict = {CAMERA_PART: frame, "disparity": disp}
+        heat = None
         if self.uon is not None:
-            t0 = time.perf_counter()
-            probs = probs_at(np.asarray(self.uon(left), np.float32), grid)
-            t["uon"] = _ms(t0)
-            if self.uon_stixels is not None:
-                t0 = time.perf_counter()
-                uon_cols = self.uon_stixels(probs, disparity, cam)
-                t["uon_stixels"] = _ms(t0)
-        fpht_cols = empty
+            heat = _timed(t, "uon", self.uon.heatmap, frame)
+            parts["heatmap"] = heat.message
+            parts["uon"] = _timed(t, "uon_stixels", self.uon.stixels, heat, disp)
         if self.fpht is not None:
-            t0 = time.perf_counter()
-            fpht_cols = self.fpht(left, right, disparity, cam)
-            t["fpht"] = _ms(t0)
-
-        t0 = time.perf_counter()
-        cfg = self.fusion
-        f_and = core.fuse_and(uon_cols, fpht_cols, cfg)
-        f_or = core.fuse_or(uon_cols, fpht_cols, cfg)
-        cands = core.score_candidates(f_or, probs, disparity, cam, cfg)
-        f_prob = core.above_threshold(cands, cfg.p_thresh)
-        t["fusion"] = _ms(t0)
-
-        methods = {"fpht": fpht_cols, "uon": uon_cols, "fusion-and": f_and, "fusion-or": f_or,
-                   "fusion-prob": f_prob}
-        for name, vcfg in self.variants.items():
-            methods[name] = core.above_threshold(core.score_candidates(f_or, probs, disparity, cam, vcfg),
-                                                 vcfg.p_thresh)
+            parts["fpht"] = _timed(t, "fpht", self.fpht, frame, disp)
+        missing = [p for p in ("heatmap", "uon", "fpht") if p not in parts]
+        fused = _timed(t, "fusion", fuse, parts, missing, self.fusion)
+        methods = self._methods(parts, fused, missing)
         for name, fn in self.extra.items():
-            t0 = time.perf_counter()
-            methods[name] = fn(left, right, disparity, cam, probs)
-            t[name] = _ms(t0)
+            methods[name] = _timed(t, name, self._baseline, fn, frame, disp, parts.get("heatmap"))
         t["total"] = sum(t.values())
-        return PipelineResult(disparity=disparity, camera_proc=cam, probs=probs, methods_proc=methods,
-                              candidates_proc=cands, scale=camera.width / disparity.shape[1], timings_ms=t)
+        stixels = {k: parts[k] for k in ("uon", "fpht") if k in parts}
+        stixels["fusion"] = fused.message
+        return PipelineResult(disparity=disp, heatmap=parts.get("heatmap"), stixels=stixels, fused=fused,
+                              methods=methods, timings_ms=t)
+
+    def _methods(self, parts: dict, fused: Fused, missing: list[str]) -> dict[str, dict]:
+        empty = make_columns(0)
+        uon = columns_of(parts["uon"]) if "uon" in parts else empty
+        fpht = columns_of(parts["fpht"]) if "fpht" in parts else empty
+        methods = {"fpht": fpht, "uon": uon, "fusion-and": core.fuse_and(uon, fpht, self.fusion),
+                   "fusion-or": fused.candidates_or, "fusion-prob": columns_of(fused.message)}
+        for name, vcfg in self.variants.items():
+            methods[name] = columns_of(fuse(parts, missing, vcfg).message)
+        return methods
+
+    @staticmethod
+    def _baseline(fn: Callable, frame: m.StereoFrame, disp: m.Disparity, heatmap: m.HeatMap | None) -> dict:
+        d = np.asarray(disp.disparity, np.float32)
+        probs = None if heatmap is None else probs_at(dequantise(heatmap.probs), d.shape)
+        cols = fn(frame.left, frame.right, d, disp.camera, probs)
+        return scale_columns(cols, frame.camera.width / d.shape[1])
 
 
-def _ms(t0: float) -> float:
-    return (time.perf_counter() - t0) * 1e3
+def _timed(t: dict[str, float], name: str, fn: Callable, *args):
+    t0 = time.perf_counter()
+    out = fn(*args)
+    t[name] = (time.perf_counter() - t0) * 1e3
+    return out

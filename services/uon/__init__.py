@@ -9,7 +9,7 @@ Modules (pure functions apart from transport):
   inference   onnxruntime model, heat-map resizing and quantisation, model validation (hot swap)
   stixels     UON stixels from the argmax image (Algorithm 1)
   pipeline    heat map + stixels of one frame in input pixels (node and offline tools)
-  pending     pairing of heat maps and disparities by frame with a deadline
+  step        the node's two steps (frame -> heat map, heat map + disparity -> stixels), also run offline
   node        the ``uon`` process on the bus
   metrics     pixel IoU / AP and object-level counts for validation
   evaluate    quick evaluation of a model on a split (model card figures)

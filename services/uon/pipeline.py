@@ -45,18 +45,10 @@ def disparity_on_grid(disparity: np.ndarray, shape: tuple[int, int]) -> np.ndarr
     return out * np.float32(s)
 
 
-def stixels_on_grid(probs: np.ndarray, disparity: np.ndarray | None, camera: CameraModel,
-                    cfg: UonConfig) -> dict[str, np.ndarray]:
-    """UON stixels on the grid of ``probs`` (e.g. the disparity's), every setting from ``cfg``.
-
-    ``cfg.stixel_width`` and ``cfg.min_rows`` are given at ``cfg.input_width``; they are carried
-    to this grid's width. ``camera`` is the rig at this grid. Output stays in this grid's pixels.
-    """
-    w = probs.shape[2]
-    s = w / cfg.input_width
-    return uon_stixels(argmax3(probs), disparity, camera, max(1, int(round(cfg.stixel_width * s))), probs,
-                       obstacle_fraction=cfg.obstacle_fraction, min_rows=max(1, int(round(cfg.min_rows * s))),
-                       min_confidence=cfg.min_confidence)
+def heatmap_probs(model: UonModel, left: np.ndarray, camera: CameraModel, cfg: UonConfig) -> np.ndarray:
+    """UON's (3, h, w) float32 probabilities of one left image (``camera`` is its rig) at the
+    processing size ``cfg.input_width``."""
+    return model.predict(left, cfg.input_width)
 
 
 def stixels_from_probs(probs: np.ndarray, camera: CameraModel, cfg: UonConfig,
@@ -85,7 +77,7 @@ def run_uon(model: UonModel, left: np.ndarray, camera: CameraModel, cfg: UonConf
             disparity: np.ndarray | None = None) -> UonResult:
     """Heat map and stixels of one left image (the whole UON channel, in-process)."""
     t0 = time.perf_counter()
-    probs = model.predict(left, cfg.input_width)
+    probs = heatmap_probs(model, left, camera, cfg)
     t1 = time.perf_counter()
     cols, cam_p = stixels_from_probs(probs, camera, cfg, disparity)
     t2 = time.perf_counter()

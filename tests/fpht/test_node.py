@@ -5,7 +5,7 @@ import numpy as np
 from proto import messages as m
 from services.fpht.config import FphtConfig
 from services.fpht.detector import detect
-from services.fpht.node import FphtNode
+from services.fpht.node import PAIR_WAIT_S, FphtNode
 from tests.fpht import scenes
 from tests.stereo.test_node_and_command import RecordingSession
 
@@ -49,16 +49,23 @@ def test_pixels_are_scaled_back_when_processing_is_smaller():
     assert (out.u == 2 * direct["u"]).all() and np.allclose(out.disparity, 2 * direct["disparity"])
 
 
-def test_a_disparity_without_its_frame_is_dropped_with_a_reason():
+def test_a_part_without_its_partner_is_dropped_with_a_reason_after_the_wait():
     session = RecordingSession()
     node = FphtNode(session, config=FphtConfig())
+    now = [100.0]
+    node.clock = lambda: now[0]
     node.setup()
     frame, _ = _pair(9)
     _, late = _pair(2)
     node.handle("camera.stereo", frame)
-    node.handle("stereo.disparity", late)  # frame 2 was never seen and is older than frame 9
-    (drop,) = session.of("dropped/fpht", m.FrameDropped)
-    assert drop.header.frame_id == 2 and drop.stage == "fpht" and "stereo frame" in drop.reason
+    node.handle("stereo.disparity", late)  # frame 2 was never seen
+    node.tick()
+    assert session.of("dropped/fpht", m.FrameDropped) == []  # both still wait for their partner
+    now[0] += PAIR_WAIT_S
+    node.tick()
+    drops = {d.header.frame_id: d for d in session.of("dropped/fpht", m.FrameDropped)}
+    assert set(drops) == {2, 9} and all(d.stage == "fpht" for d in drops.values())
+    assert "stereo frame" in drops[2].reason and "disparity never arrived" in drops[9].reason
     assert session.of("fpht/stixels", m.StixelFrame) == []
 
 

@@ -5,8 +5,8 @@ import pytest
 
 from proto import messages as m
 from services.fusion.config import FusionConfig
-from services.fusion.frame import NothingToFuse, fuse_parts
-from services.fusion.join import FrameJoin
+from services.fusion.frame import NothingToFuse, fuse
+from services.common.join import FrameJoin
 
 IN_W, IN_H = 200, 80  # input image
 CAM_IN = m.CameraModel(fx=200.0, fy=200.0, u0=100.0, v0=40.0, baseline_m=0.2, height_m=1.0, pitch_rad=0.0,
@@ -44,7 +44,7 @@ def messages(fid=5):
 
 class TestFuseParts:
     def test_complete_frame_keeps_the_obstacle_and_rejects_the_road_alarm(self):
-        out = fuse_parts(messages(), [], FusionConfig())
+        out = fuse(messages(), [], FusionConfig()).message
         assert (out.producer, out.method, out.degraded, out.missing) == ("fusion", "prob", False, [])
         assert out.header.frame_id == 5
         assert out.u.tolist() == [20] and out.width.tolist() == [8]  # input pixels, FPHT geometry
@@ -57,7 +57,7 @@ class TestFuseParts:
     def test_missing_fpht_is_fused_from_the_rest_and_marked(self):
         parts = messages()
         del parts["fpht"]
-        out = fuse_parts(parts, ["fpht"], FusionConfig())
+        out = fuse(parts, ["fpht"], FusionConfig()).message
         assert out.degraded and out.missing == ["fpht.stixels"]
         assert out.u.tolist() == [20] and out.channels.tolist() == [m.CHANNEL_UON]
         assert out.p_fpht.tolist() == [0.5]
@@ -66,7 +66,7 @@ class TestFuseParts:
         parts = messages()
         del parts["disparity"]
         cfg = FusionConfig(p_thresh=0.0)
-        out = fuse_parts(parts, ["disparity"], cfg)
+        out = fuse(parts, ["disparity"], cfg).message
         assert out.missing == ["stereo.disparity"]
         assert out.p_disp.tolist() == [0.5, 0.5]
         assert out.p_uon[0] == pytest.approx(0.95, abs=0.01) and out.p_uon[1] == pytest.approx(0.0)
@@ -74,7 +74,7 @@ class TestFuseParts:
     def test_missing_heat_map_makes_the_uon_cue_neutral(self):
         parts = messages()
         del parts["heatmap"]
-        out = fuse_parts(parts, ["heatmap"], FusionConfig(p_thresh=0.0))
+        out = fuse(parts, ["heatmap"], FusionConfig(p_thresh=0.0)).message
         assert out.missing == ["uon.heatmap"] and out.p_uon.tolist() == [0.5, 0.5]
 
     def test_no_detector_output_is_a_drop_with_a_reason(self):
@@ -82,7 +82,7 @@ class TestFuseParts:
         for k in ("heatmap", "uon", "fpht"):
             del parts[k]
         with pytest.raises(NothingToFuse, match="no detector output"):
-            fuse_parts(parts, ["heatmap", "uon", "fpht"], FusionConfig())
+            fuse(parts, ["heatmap", "uon", "fpht"], FusionConfig()).message
 
 
 class TestJoin:

@@ -1,6 +1,8 @@
 """The in-process pipeline on a rendered pair: real SGM and FPHT, the UON channel replaced by an
 oracle heat map made from the ground truth (the network is tested in tests/uon)."""
 
+import functools
+
 import numpy as np
 import pytest
 
@@ -9,12 +11,13 @@ from services.camera.synth.scene import simple_scene
 from services.common.geometry import LAF_CAMERA_2048
 from services.eval.metric import ignore_band_px, match_frame
 from services.fpht.config import FphtConfig
-from services.fpht.detector import detect as fpht_detect
+from services.fpht.step import fpht_step
 from services.fusion.detect_command import detection_document
 from services.fusion.pipeline import METHODS, Pipeline
 from services.stereo.config import StereoConfig
-from services.stereo.sgm import compute_disparity
-from services.uon.stixels import uon_stixels
+from services.stereo.step import StereoStep
+from services.uon.config import UonConfig
+from services.uon.step import UonStep
 
 pytestmark = pytest.mark.slow
 
@@ -27,21 +30,26 @@ def scene():
     return render(spec, cam, noise_sigma=1.0, seed=0)
 
 
-def oracle_pipeline(scene, processing_width, with_fpht=True, prob_variants=None):
-    stereo_cfg = StereoConfig(processing_width=processing_width, num_disparities=48)
+class OracleModel:
+    """UON replaced by the ground truth: 0.9 on the true class at the input size."""
 
-    def uon(left):  # probabilities from the labels at the input size: 0.9 on the true class
+    def __init__(self, scene) -> None:
         lab = scene.labels
         cls = np.where(lab == 1, 0, np.where(lab >= 2, 1, 2))
-        probs = np.full((3,) + lab.shape, 0.05, np.float32)
-        np.put_along_axis(probs, cls[None], 0.9, axis=0)
-        return probs
+        self.probs = np.full((3,) + lab.shape, 0.05, np.float32)
+        np.put_along_axis(self.probs, cls[None], 0.9, axis=0)
 
+    def predict(self, left, input_width=None):
+        return self.probs
+
+
+def oracle_pipeline(scene, processing_width, with_fpht=True, prob_variants=None):
+    stereo_cfg = StereoConfig(processing_width=processing_width, num_disparities=48)
+    uon_cfg = UonConfig(input_width=scene.camera.width, stixel_width=4, min_confidence=0.0)
     return Pipeline(
-        stereo=lambda l, r, c: compute_disparity(l, r, c, stereo_cfg),
-        uon=uon,
-        uon_stixels=lambda p, d, c: uon_stixels(p.argmax(0).astype(np.uint8), d, c, 4, p),
-        fpht=(lambda l, r, d, c: fpht_detect(l, r, d, c, FphtConfig(stixel_width_px=4))) if with_fpht else None,
+        stereo=StereoStep(stereo_cfg),
+        uon=UonStep(uon_cfg, OracleModel(scene)),
+        fpht=functools.partial(fpht_step, cfg=FphtConfig(stixel_width_px=4)) if with_fpht else None,
         prob_variants=prob_variants,
     )
 
@@ -53,8 +61,8 @@ def instance_ids(scene):
 @pytest.mark.parametrize("processing_width", [512, 256])
 def test_every_method_in_input_pixels_at_any_processing_width(scene, processing_width):
     res = oracle_pipeline(scene, processing_width).run(scene.left, scene.right, scene.camera)
-    assert res.disparity.shape == (processing_width // 2, processing_width)
-    assert res.scale == pytest.approx(512 / processing_width)
+    assert res.disparity.disparity.shape == (processing_width // 2, processing_width)
+    assert res.disparity.input_width == 512
     assert set(METHODS) <= set(res.methods)
     band = ignore_band_px(scene.camera.fx)
     # the oracle UON finds the obstacle, so OR does, wherever the grid is
@@ -65,10 +73,9 @@ def test_every_method_in_input_pixels_at_any_processing_width(scene, processing_
     assert np.all((cands["confidence"] >= 0) & (cands["confidence"] <= 1))
     kept = res.methods["fusion-prob"]
     assert np.all(kept["confidence"] >= 0.7) and len(kept["u"]) == int((cands["confidence"] >= 0.7).sum())
-    # input-pixel stixels cover the processing-grid ones scaled up
-    proc = res.methods_proc["uon"]
-    assert np.all(res.methods["uon"]["u"] <= proc["u"] * res.scale)
-    assert np.all(res.methods["uon"]["v_bottom"] + 1 >= (proc["v_bottom"] + 1) * res.scale)
+    # the methods are the published messages' stixels
+    assert res.methods["uon"]["u"].tolist() == res.stixels["uon"].u.tolist()
+    assert res.methods["fusion-prob"]["u"].tolist() == res.stixels["fusion"].u.tolist()
     for k in ("stereo", "uon", "fpht", "fusion", "total"):
         assert res.timings_ms[k] >= 0
 
@@ -77,7 +84,7 @@ def test_every_method_in_input_pixels_at_any_processing_width(scene, processing_
 def test_fusion_prob_keeps_a_confident_uon_obstacle(scene, processing_width):
     res = oracle_pipeline(scene, processing_width, with_fpht=False,
                           prob_variants={"everything": {"p_thresh": 0.0}}).run(scene.left, scene.right, scene.camera)
-    assert len(res.methods_proc["everything"]["u"]) == len(res.methods_proc["fusion-or"]["u"])
+    assert len(res.methods["everything"]["u"]) == len(res.methods["fusion-or"]["u"])
     m = match_frame(res.methods["fusion-prob"], scene.labels, scene.instances, ignore_band_px(scene.camera.fx))
     assert m.detected == instance_ids(scene)
     assert np.all(res.methods["fusion-prob"]["p_fpht"] == 0.5)  # no FPHT channel: neutral

@@ -1,7 +1,5 @@
 """The uon node driven in-process with a session that records what it publishes."""
 
-import time
-
 import numpy as np
 import pytest
 
@@ -22,10 +20,19 @@ def disparity_frame(fid, value=6.0, width=W):
     return m.Disparity(header=m.Header("t", fid, 1), camera=cam, disparity=d.astype(np.float16), input_width=W)
 
 
+class FakeClock:
+    def __init__(self) -> None:
+        self.now = 50.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
 @pytest.fixture
 def node(oracle_model):
     n = UonNode(RecordingSession(), config=UonConfig(model_path=str(oracle_model), input_width=128,
                                                      stixel_width=4, disparity_wait_ms=30, intra_op_threads=1))
+    n.clock = FakeClock()
     n.setup()
     return n
 
@@ -61,7 +68,7 @@ def test_no_disparity_in_time_publishes_without_distance(node):
     node.handle("camera.stereo", camera_frame(2))
     node.tick()
     assert node.session.of("uon/stixels", m.StixelFrame) == []  # still waiting
-    time.sleep(0.05)
+    node.clock.now += 0.03
     node.tick()
     (st,) = node.session.of("uon/stixels", m.StixelFrame)
     assert st.degraded and st.missing == ["stereo.disparity"] and len(st) == 2
@@ -81,15 +88,15 @@ def test_empty_road_gives_an_empty_stixel_frame(node):
 
 
 def test_hot_swap_validates_first(node, random_model, tmp_path):
-    old = node.model
+    old = node.step.model
     bad = tmp_path / "broken.onnx"
     bad.write_bytes(b"\x00garbage")
     ack = node.apply_update(m.ConfigUpdate("uon", 1, UonConfig(model_path=str(bad)).model_dump()))
     assert not ack.accepted and "broken.onnx" in ack.error
-    assert node.model is old and node.config.model_path != str(bad)
+    assert node.step.model is old and node.config.model_path != str(bad)
     ack = node.apply_update(m.ConfigUpdate("uon", 2, {**node.config.model_dump(), "model_path": str(random_model)}))
     assert ack.accepted, ack.error
-    assert node.model is not old and node.model.path == random_model
+    assert node.step.model is not old and node.step.model.path == random_model
     assert node.status_extra()["model_swaps"] == 1
 
 

@@ -5,7 +5,7 @@ import pytest
 
 from services.uon.config import UonConfig
 from services.uon.inference import load_checked, probs_at
-from services.uon.pipeline import disparity_on_grid, run_uon, stixels_on_grid
+from services.uon.pipeline import disparity_on_grid, run_uon
 from tests.uon.block_scene import CAM, H, W, scene
 
 @pytest.fixture(scope="module")
@@ -21,14 +21,6 @@ def test_run_uon_reports_input_pixels_at_any_processing_width(model):
         assert res.columns["u"].tolist() == [64, 72], width
         assert res.columns["v_top"].min() == 90
         assert res.columns["disparity"].tolist() == pytest.approx([5.0, 5.0], rel=1e-3)
-
-
-def test_stixels_on_grid_carry_the_stixel_width(model):
-    cfg = UonConfig(input_width=256, stixel_width=8)
-    probs = probs_at(model.predict(scene()), (256, 512))  # the disparity's grid, twice as wide
-    cols = stixels_on_grid(probs, np.full((256, 512), 10.0, np.float32), CAM.scaled(512), cfg)
-    assert cols["width"].tolist() == [16, 16] and cols["u"].tolist() == [128, 144]
-    assert cols["distance_m"][0] == pytest.approx(CAM.scaled(512).fx * CAM.baseline_m / 10.0)
 
 
 def test_disparity_on_grid_scales_values_and_keeps_invalid():

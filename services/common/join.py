@@ -1,4 +1,8 @@
-"""Join of the fusion's inputs by frame_id, with a deadline (no bus, no clock of its own).
+"""Join of a node's inputs by frame, with a deadline (no bus, no clock of its own).
+
+The one pairing helper of the services: fusion joins four channels, uon its heat maps with their
+disparities, fpht its stereo frames with their disparities. Frames are keyed by any hashable
+(the nodes use ``(source, frame_id)``).
 
 A frame opens when its first message arrives (usually the camera header) and closes when every
 expected part is there or ``deadline_s`` after it opened, whichever is first; when more than
@@ -25,7 +29,7 @@ from typing import Any
 
 @dataclass
 class ClosedFrame:
-    frame_id: int
+    frame_id: Any  # the key the frame was joined under
     parts: dict[str, Any]
     missing: list[str]
     reason: str  # "complete" | "deadline" | "overflow"
@@ -42,22 +46,22 @@ class FrameJoin:
                  optional: tuple[str, ...] = ()) -> None:
         """``parts``: the names a complete frame needs; ``optional``: names also collected (e.g. the
         camera header) that are never reported missing."""
-        if deadline_s <= 0:
-            raise ValueError(f"deadline_s must be positive, got {deadline_s}")
+        if deadline_s < 0:  # 0: nothing waits; a frame closes at the next add or expire
+            raise ValueError(f"deadline_s must be >= 0, got {deadline_s}")
         if max_pending < 1:
             raise ValueError(f"max_pending must be >= 1, got {max_pending}")
         self.parts = tuple(parts)
         self.optional = tuple(optional)
         self.deadline_s = deadline_s
         self.max_pending = max_pending
-        self._open: OrderedDict[int, tuple[float, dict[str, Any]]] = OrderedDict()
-        self._closed_ids: OrderedDict[int, None] = OrderedDict()  # late arrivals for these are ignored
+        self._open: OrderedDict[Any, tuple[float, dict[str, Any]]] = OrderedDict()
+        self._closed_ids: OrderedDict[Any, None] = OrderedDict()  # late arrivals for these are ignored
         self.late = 0  # messages that came after their frame closed
 
     def __len__(self) -> int:
         return len(self._open)
 
-    def add(self, part: str, frame_id: int, msg: Any, now: float) -> list[ClosedFrame]:
+    def add(self, part: str, frame_id: Any, msg: Any, now: float) -> list[ClosedFrame]:
         """Record ``msg`` as ``part`` of ``frame_id``; returns the frames this closes (possibly none)."""
         if part not in self.parts and part not in self.optional:
             raise ValueError(f"unknown part {part!r}; expected one of {self.parts + self.optional}")
@@ -89,7 +93,7 @@ class FrameJoin:
         """Close everything still open (at shutdown)."""
         return [self._close(fid, "deadline") for fid in list(self._open)]
 
-    def _close(self, frame_id: int, reason: str) -> ClosedFrame:
+    def _close(self, frame_id: Any, reason: str) -> ClosedFrame:
         opened, got = self._open.pop(frame_id)
         self._closed_ids[frame_id] = None
         while len(self._closed_ids) > 4 * self.max_pending:

@@ -1,0 +1,38 @@
+"""The FPHT step: a stereo frame and its disparity message in, FPHT stixels (input pixels) out.
+
+Called by the fpht node and, the same way, by the offline pipeline of ``eval`` / ``detect``.
+A disparity message with a far band (``far_disparity``) is tested in two bands
+(services.fpht.bands); one without is tested on its own grid and scaled to input pixels.
+"""
+
+from __future__ import annotations
+
+import time
+
+from proto import messages as m
+from services.common.stixels import scale_columns
+from services.fpht.bands import detect_bands
+from services.fpht.config import FphtConfig
+from services.fpht.detector import Diagnostics, detect_grid, prepare_images
+
+
+def fpht_columns(frame: m.StereoFrame, disp: m.Disparity, cfg: FphtConfig) -> tuple[dict, dict[str, Diagnostics]]:
+    """Stixel columns in input pixels and the detector's counts per band ("far", "near" or "all")."""
+    if disp.far_disparity is not None:
+        return detect_bands(frame.left, frame.right, disp.disparity, disp.camera, disp.far_disparity,
+                            disp.far_row0, frame.camera, cfg)
+    d = disp.disparity.astype("float32")
+    if d.shape != (disp.camera.height, disp.camera.width):
+        raise ValueError(f"disparity {d.shape} does not match its camera {(disp.camera.height, disp.camera.width)}")
+    cols, diag = detect_grid(*prepare_images(frame.left, frame.right, d.shape), d, disp.camera, cfg)
+    return scale_columns(cols, frame.camera.width / disp.camera.width), {"all": diag}
+
+
+def fpht_step(frame: m.StereoFrame, disp: m.Disparity, cfg: FphtConfig) -> m.StixelFrame:
+    t0 = time.perf_counter()
+    cols, _ = fpht_columns(frame, disp, cfg)
+    # the nominal stixel width in input pixels is the near band's (the far band's are narrower)
+    sx = frame.camera.width / disp.camera.width
+    stixel_width = max(int(round(cfg.stixel_width_px * sx)), 1)
+    return m.StixelFrame.from_columns(frame.header, "fpht", stixel_width, cols,
+                                      method="fpht", compute_ms=(time.perf_counter() - t0) * 1e3)

@@ -5,6 +5,10 @@ GET, HEAD, OPTIONS) the failed-auth throttle of the client (429 with Retry-After
 token (401) — both before one byte of the body is read — then the body limit (413: a declared
 Content-Length over the limit at once, a chunked body as soon as it grows past it). The body of an
 authorised write is read here, at most ``max_body_bytes``, and handed on to the app.
+
+The hot reads (``Limits.prepared``: path -> prepared JSON bytes) are answered here too, without
+routing or dependency injection: on a 2-core node beside the pipeline those are most of what a
+request costs. Their FastAPI routes stay, for the schema and for when no body is ready (404).
 """
 
 from __future__ import annotations
@@ -80,8 +84,9 @@ class Limits:
     """The guard's limits and token, read from the gateway's state at each request."""
 
     def __init__(self, token: str, max_body_bytes: int, max_in_flight: int, throttle: AuthThrottle,
-                 stats: GuardStats):
+                 stats: GuardStats, prepared: dict[str, Callable[[], bytes | None]] | None = None):
         self.token = token.encode()
+        self.prepared = prepared or {}
         self.max_body_bytes = max_body_bytes
         self.max_in_flight = max_in_flight
         self.throttle = throttle
@@ -112,6 +117,11 @@ class Guard:
             lim.stats.in_flight -= 1
 
     async def _guarded(self, lim: Limits, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["method"] == "GET" and (read := lim.prepared.get(scope["path"])) is not None:
+            body = read()
+            if body is not None:
+                await _send(send, 200, body, [(b"cache-control", b"no-store")])
+                return
         headers = dict(scope["headers"])  # HTTP header names arrive lower-case
         write = scope["method"] not in SAFE_METHODS
         if write and not await _authorised(lim, scope, headers, send):
@@ -190,7 +200,11 @@ async def _too_large(lim: Limits, send: Send) -> None:
 
 
 async def _reply(send: Send, status: int, detail: bytes, headers: list[tuple[bytes, bytes]]) -> None:
-    body = b'{"detail":"' + detail + b'"}'  # details are our own ASCII text, no escaping needed
+    # details are our own ASCII text, no escaping needed
+    await _send(send, status, b'{"detail":"' + detail + b'"}', headers)
+
+
+async def _send(send: Send, status: int, body: bytes, headers: list[tuple[bytes, bytes]]) -> None:
     await send({"type": "http.response.start", "status": status,
                 "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode()),
                             *headers]})

@@ -44,13 +44,17 @@ class GatewayState:
 
     def __post_init__(self) -> None:
         s = self.settings
-        self.limits = Limits(self.token, s.max_body_bytes, s.max_connections,
-                             AuthThrottle(s.auth_failures_max, s.auth_window_s), self.guard_stats)
         obs, cfg = self.observer, self.configs
         self.status_body = Prepared(self.status_view, lambda: obs.version, min_age_s=STATUS_MIN_AGE_S,
                                     max_age_s=STATUS_MAX_AGE_S)
         self.config_body = Prepared(self.config_view, lambda: (obs.config_epoch, cfg.epoch),
                                     max_age_s=CONFIG_MAX_AGE_S)
+        config_body = self.config_body
+        # answered by the guard itself; /config only when no bus query is needed to build it
+        prepared = {"/status": self.status_body.get, "/detections/latest": lambda: obs.latest_fused_json,
+                    "/config": lambda: config_body.get() if config_body.fresh() else None}
+        self.limits = Limits(self.token, s.max_body_bytes, s.max_connections,
+                             AuthThrottle(s.auth_failures_max, s.auth_window_s), self.guard_stats, prepared)
 
     @classmethod
     def open(cls, settings: GatewaySettings, bus: BusOptions, session: zenoh.Session | None = None) -> "GatewayState":

@@ -29,9 +29,10 @@ def test_200_full_size_stereo_frames_arrive_in_order(router, procs, session):
 
     sub = session.declare_subscriber(streams.key("ego", "camera.stereo"), on_frame)
     try:
-        procs.start("publisher", "-m", "services.bench.bus_peer", "--connect", router, "--frames", "200")
+        publisher = procs.start("publisher", "-m", "services.bench.bus_peer", "--connect", router, "--frames", "200")
         wait_for(lambda: len(got) >= 200, timeout=60, what="200 frames")
-        time.sleep(0.3)
+        # it sends exactly 200 and exits: whatever it sent more would have come by then
+        wait_for(lambda: publisher.poll() is not None, timeout=30, what="the publisher to exit")
     finally:
         sub.undeclare()
     assert got == list(range(200))
@@ -67,16 +68,21 @@ def test_garbage_is_counted_and_the_service_keeps_serving(router, procs, session
         rng = np.random.default_rng(3)
         for i in range(30):
             pub.put(bytes(rng.integers(0, 256, int(rng.integers(0, 400)), dtype=np.uint8)))
-            time.sleep(0.005)
         pub.put(encode(m.FrameDropped(m.Header("t", 1, 1), "x", "wrong type on this key")))
-        time.sleep(0.3)
         pub.put(encode(_frame(41)))
         wait_for(lambda: any(d.header.frame_id == 41 for d in drops), timeout=10, what="real frame after garbage")
-        wait_for(lambda: sum(seen[-1].errors.values()) >= 31, timeout=5, what="errors counted in status")
+
+        def accounted(st: m.Status) -> int:
+            # a message is either judged (a bad_message error) or overwritten in the newest-wins
+            # queue by a later one (skipped) when the node falls behind the burst
+            bad = sum(v for k, v in st.errors.items() if k.startswith("bad_message."))
+            return bad + int(st.extra.get("skipped", {}).get("camera.stereo", 0))
+
+        wait_for(lambda: accounted(seen[-1]) >= 31, timeout=5, what="every message counted in status")
         assert proc.poll() is None, procs.log("echo")
-        errors = seen[-1].errors
-        assert errors.get("bad_message.type", 0) == 1
-        assert sum(v for k, v in errors.items() if k.startswith("bad_message.")) == 31
+        assert accounted(seen[-1]) == 31
+        # the wrong-type message is among the newest two: the queue (depth 4) never overwrites it
+        assert seen[-1].errors.get("bad_message.type", 0) == 1
         assert seen[-1].frames_in >= 1
     finally:
         sub.undeclare()

@@ -1,7 +1,5 @@
 """The fusion node driven in-process with an injected session that records what it publishes."""
 
-import time
-
 import numpy as np
 
 from proto import messages as m
@@ -21,7 +19,9 @@ STREAM = {"disparity": "stereo.disparity", "heatmap": "uon.heatmap", "uon": "uon
 
 def test_every_camera_frame_yields_one_fused_frame_or_one_drop():
     session = RecordingSession()
+    now = [100.0]
     node = FusionNode(session, config=FusionConfig(deadline_ms=50.0))
+    node.clock = lambda: now[0]  # the join's deadlines run on this clock
     node.setup()
     for fid in (1, 2, 3):
         node.handle("camera.stereo", camera_frame(fid))
@@ -31,7 +31,10 @@ def test_every_camera_frame_yields_one_fused_frame_or_one_drop():
     for part, msg in messages(2).items():
         if part != "fpht":
             node.handle(STREAM[part], msg)  # frame 2 lacks FPHT; frame 3 has only its camera header
-    time.sleep(0.08)
+    now[0] += 0.049
+    node.tick()
+    assert [f.header.frame_id for f in session.of("fusion/stixels", m.StixelFrame)] == [1]  # not yet due
+    now[0] += 0.002
     node.tick()
     fused = session.of("fusion/stixels", m.StixelFrame)
     dropped = session.of("dropped/fusion", m.FrameDropped)

@@ -1,7 +1,6 @@
 """The fusion process on a real zenoh router: frames in, fused frames and drop records out."""
 
 import threading
-import time
 
 import pytest
 
@@ -38,17 +37,15 @@ def test_fusion_process_joins_frames_and_names_what_is_missing(router, procs, se
     try:
         wait_for(lambda: status, timeout=30, what="fusion status")
         # until routes settle a message can miss the new subscriber: probe with header-only frames
-        # (each one comes back as a drop record) until one does
-        probe = 1000
-        deadline = time.monotonic() + 20
-        while not dropped and time.monotonic() < deadline:
-            pubs["camera.stereo"].put(encode(camera_frame(probe)))
-            probe += 1
-            time.sleep(0.4)
-        wait_for(lambda: dropped, timeout=5, what="a probe's drop record")
-        time.sleep(0.5)
-        with lock:
-            dropped.clear()
+        # (ids from 1000; each one comes back as a drop record) until one does
+        probes = iter(range(1000, 10**6))
+
+        def probe_answered():
+            pubs["camera.stereo"].put(encode(camera_frame(next(probes))))
+            with lock:
+                return bool(dropped)
+
+        wait_for(probe_answered, timeout=20, interval=0.4, what="a probe's drop record")
         for fid in (10, 11, 12):
             pubs["camera.stereo"].put(encode(camera_frame(fid)))
         for part, msg in messages(10).items():
@@ -56,15 +53,18 @@ def test_fusion_process_joins_frames_and_names_what_is_missing(router, procs, se
         for part, msg in messages(11).items():
             if part != "heatmap":
                 pubs[STREAM[part]].put(encode(msg))
-        wait_for(lambda: len(fused) >= 2 and dropped, timeout=10, what="two fused frames and a drop")
-        time.sleep(0.5)  # nothing more may come
+        # a last header-only frame expires after 10-12: once its drop record is in, whatever
+        # fusion would still say about 10-12 has been said
+        pubs["camera.stereo"].put(encode(camera_frame(13)))
+        wait_for(lambda: any(d.header.frame_id == 13 for d in dropped), timeout=10, what="frame 13's drop record")
         assert proc.poll() is None, procs.log("fusion")
         with lock:
             by_id = {f.header.frame_id: f for f in fused}
             assert sorted(by_id) == [10, 11] and len(fused) == 2
             assert not by_id[10].degraded and by_id[10].u.tolist() == [20]
             assert by_id[11].degraded and by_id[11].missing == ["uon.heatmap"]
-            assert [(d.header.frame_id, d.stage) for d in dropped] == [(12, "fusion")]
+            assert [(d.header.frame_id, d.stage) for d in dropped if d.header.frame_id < 1000] == \
+                [(12, "fusion"), (13, "fusion")]
         wait_for(lambda: status[-1].extra.get("frames", {}).get("complete") == 1
                  and status[-1].extra["frames"]["degraded"] == 1, timeout=5, what="status counts")
     finally:

@@ -120,16 +120,26 @@ def _restarts(up) -> dict[str, int]:
 def test_fused_stixels_for_consecutive_frames_and_every_frame_accounted_for(system):
     up, tap, _ = system
     t0 = time.monotonic()
-    time.sleep(10.0)
-    t1 = time.monotonic()
-    time.sleep(4.0)  # let the frames of the window finish (fusion deadline 3 s)
+
+    def first_ten() -> list[int]:
+        with tap.lock:
+            ids = sorted(fid for fid, at in tap.camera.items() if at >= t0)
+        return ids[:10] if len(ids) >= 10 else []
+
+    # a window of ten camera frames, however long the loaded machine takes to send them
+    window = wait_for(first_ten, timeout=120, interval=0.1, what="ten camera frames")
+
+    def unaccounted() -> list[int]:
+        with tap.lock:
+            return [fid for fid in window if not any(f.header.frame_id == fid for _, f in tap.fused)
+                    and not tap.dropped.get(fid)]
+
+    # every frame of the window ends fused or dropped (fusion's deadline is 3 s)
+    wait_for(lambda: not unaccounted(), timeout=30, interval=0.1,
+             what="every frame of the window fused or dropped with a reason")
     with tap.lock:
-        window = sorted(fid for fid, at in tap.camera.items() if t0 <= at < t1)
         fused = {f.header.frame_id: f for _, f in tap.fused}
         dropped = {fid: list(v) for fid, v in tap.dropped.items()}
-    assert len(window) >= 10, f"only {len(window)} camera frames in 10 s"
-    unaccounted = [fid for fid in window if fid not in fused and not dropped.get(fid)]
-    assert not unaccounted, f"frames neither fused nor dropped with a reason: {unaccounted}"
     assert all(reason for fid in window for _, reason in dropped.get(fid, []))
 
     ids = sorted(fid for fid in window if fid in fused)
@@ -213,7 +223,8 @@ def test_live_view_in_chromium(system, tmp_path):
                  timeout=10, what="every service in the status table")
         w, h = driver.execute_script("const c = document.getElementById('canvas'); return [c.width, c.height]")
         assert (w, h) == (512, 256)
-        time.sleep(2.0)  # a few more frames and status rows for the picture
+        drawn = state()["framesDrawn"]  # a few more frames and status rows for the picture
+        wait_for(lambda: state()["framesDrawn"] >= drawn + 3, timeout=30, what="three more frames drawn")
         shot = tmp_path / "liveview.png"
         driver.save_screenshot(str(shot))
         target = os.environ.get("LOSTCARGO_SCREENSHOT")  # e.g. docs/images/liveview.png for the README

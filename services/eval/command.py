@@ -7,6 +7,7 @@ the report folder gets metrics.json, table.md (Table I) and the plots of Figs. 4
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
 import pathlib
@@ -32,6 +33,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--p-thresh", type=float, default=None, help="Fusion-Prob threshold (default 0.7)")
     parser.add_argument("--set", action="append", default=[], metavar="SERVICE.FIELD=JSON",
                         help="config override for stereo, uon, fpht or fusion, e.g. --set uon.stixel_width=4 (repeatable)")
+    parser.add_argument("--stixels-out", default=None, metavar="FILE.jsonl",
+                        help="also write every frame's published stixel messages (uon, fpht, fusion), one JSON "
+                             "line per frame, as the running system would publish them")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -72,9 +76,18 @@ def parse_methods(raw: list[str] | None, available: list[str]) -> list[str]:
     return names
 
 
-def make_detector(pipe):
+def stixel_record(result) -> dict:
+    """One frame's published stixel messages as a JSON-able dict (``--stixels-out``)."""
+    header = result.stixels["fusion"].header
+    return {"source": header.source, "frame_id": header.frame_id,
+            **{name: {"degraded": f.degraded, "missing": list(f.missing), "stixels": f.rows()}
+               for name, f in result.stixels.items()}}
+
+
+def make_detector(pipe, sink=None):
     """frame → FrameResult in the label image's pixels: the frame replayed through the services'
-    steps as the camera would publish it (frame ids in evaluation order)."""
+    steps as the camera would publish it (frame ids in evaluation order). ``sink`` gets every
+    frame's :func:`stixel_record`."""
     from services.camera.sources import stereo_message
     from services.eval.runner import FrameResult, upsample_score
 
@@ -82,6 +95,8 @@ def make_detector(pipe):
 
     def detect(frame):
         r = pipe.run_frame(stereo_message(frame, next(counter), 0, ground_truth=False))
+        if sink is not None:
+            sink(stixel_record(r))
         score = r.obstacle_score()
         score = upsample_score(score, frame.labels.shape) if score is not None else None
         return FrameResult(methods=r.methods, candidates=r.candidates, obstacle_score=score,
@@ -123,8 +138,14 @@ def run(args: argparse.Namespace) -> int:
 
     evaluation = Evaluation(methods, fusion_prior=fusion.p_prior, fusion_thresh=fusion.p_thresh)
     frames = (dataset.load(ref) for ref in refs)
-    with tqdm(total=len(refs), desc="eval", unit="frame", disable=args.no_progress, file=sys.stderr) as bar:
-        run_frames(frames, make_detector(pipe), evaluation, progress=bar)
+    with contextlib.ExitStack() as stack:
+        sink = None
+        if args.stixels_out:
+            out = stack.enter_context(open(args.stixels_out, "w"))
+            sink = lambda rec: out.write(json.dumps(rec, allow_nan=True) + "\n")  # noqa: E731 - inf distances stay inf
+        bar = stack.enter_context(tqdm(total=len(refs), desc="eval", unit="frame", disable=args.no_progress,
+                                       file=sys.stderr))
+        run_frames(frames, make_detector(pipe, sink), evaluation, progress=bar)
     metrics = evaluation.metrics(dataset=str(root), split=args.split)
     files = write_report(metrics, pathlib.Path(args.out))
     for name in methods:

@@ -23,3 +23,13 @@ def test_a_missing_command_module_is_an_import_error(monkeypatch):
 def test_up_refuses_an_unknown_service(capsys):
     assert cli.main(["up", "--only", "nosuch", "--no-gateway"]) == 2
     assert "unknown service(s) nosuch" in capsys.readouterr().err
+
+
+def test_no_command_writes_into_the_package_by_default():
+    # run outputs belong to docs/, data/ or the state directory, never next to the code
+    parser = cli.build_parser()
+    for name, sub in parser._subparsers._group_actions[0].choices.items():
+        for action in sub._actions:
+            default = action.default
+            if isinstance(default, str):
+                assert not default.lstrip("./").startswith(("services/", "proto/")), (name, action.dest, default)

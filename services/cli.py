@@ -26,6 +26,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "gateway": ("services.gateway.command", "run the FastAPI gateway"),
     "record": ("services.record.record_command", "record bus traffic to an MCAP file (opens in Foxglove)"),
     "replay": ("services.record.replay_command", "publish a recording back on the bus with its frame ids"),
+    "foxglove": ("services.record.foxglove_command", "serve the live bus to the Foxglove app (WebSocket)"),
     "certs": ("services.deploy.certs_command", "make a CA and per-node TLS certificates for a test fleet"),
 }
 

@@ -36,6 +36,26 @@ def settings_error_text(exc) -> str:
     return "; ".join(f"{'.'.join(str(p) for p in e['loc']) or 'settings'}: {e['msg']}" for e in errors)
 
 
+def lower_priority(increment: int) -> int:
+    """Add ``increment`` to the niceness of every thread of this process; returns the new niceness.
+
+    Linux keeps a niceness per thread and a new thread inherits its creator's, so the threads that
+    exist already (numpy's pool, started at import) are set one by one, and the zenoh runtime and the
+    server started afterwards inherit it: under load the pipeline's processes get the CPU first.
+    """
+    target = min(19, os.getpriority(os.PRIO_PROCESS, 0) + increment)
+    try:
+        tids = [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:  # no /proc: the calling thread only
+        tids = [0]
+    for tid in tids:
+        try:
+            os.setpriority(os.PRIO_PROCESS, tid, target)
+        except OSError:  # the thread ended meanwhile
+            pass
+    return os.getpriority(os.PRIO_PROCESS, 0)
+
+
 def run(args: argparse.Namespace) -> int:
     import uvicorn
 
@@ -58,13 +78,10 @@ def run(args: argparse.Namespace) -> int:
         resolve_token(settings.api_token.get_secret_value() if settings.api_token else None, settings.token_path)
     except TokenFileError as exc:
         raise SystemExit(f"lostcargo gateway: {exc}") from None
-    # before any thread exists (Linux niceness is per thread, inherited at creation): the zenoh
-    # runtime and the server's threads yield the CPU to the pipeline's processes when it is short
-    os.nice(settings.cpu_nice)
+    niceness = lower_priority(settings.cpu_nice)
     bus = options_from_args(args)
     app = create_app(settings, bus)
-    log.info("gateway serving on http://%s:%d (niceness %d)", settings.http_host, settings.http_port,
-             os.nice(0))
+    log.info("gateway serving on http://%s:%d (niceness %d)", settings.http_host, settings.http_port, niceness)
     # uvicorn's own cap on open connections backs up the guard's cap on requests in flight (idle
     # keep-alive connections count here too); it answers a bare 503 without Retry-After
     uvicorn.run(app, host=settings.http_host, port=settings.http_port, log_level="warning", access_log=False,

@@ -98,3 +98,18 @@ def test_garbage_on_every_gateway_input(router, procs, session, tmp_path):
         assert sum(seen[-1].errors.values()) > 0 and seen[-1].frames_in == 1
     finally:
         sub.undeclare()
+
+
+def test_the_gateway_process_yields_the_cpu_to_the_pipeline(router, procs, tmp_path):
+    url = start_gateway(procs, router, tmp_path / "state")
+    def own_pid():
+        return next((i["pid"] for i in _get(url, "/status").json()["instances"]
+                     if i["service"] == "gateway" and i["pid"]), None)
+
+    wait_for(own_pid, what="the gateway's own status in /status")
+    pid = own_pid()
+    base = os.getpriority(os.PRIO_PROCESS, 0)
+    # every thread, the zenoh runtime's and the server's included, runs at the configured niceness
+    tasks = os.listdir(f"/proc/{pid}/task")
+    assert len(tasks) > 1
+    assert {os.getpriority(os.PRIO_PROCESS, int(t)) for t in tasks} == {min(19, base + 10)}

@@ -16,6 +16,11 @@ from proto import messages as m
 
 ROOT = "lostcargo"
 DEFAULT_VEHICLE = "ego"
+# Where one node's processes meet unless told otherwise: the hub router and the gateway, on loopback.
+HUB_HOST, HUB_PORT = "127.0.0.1", 7447
+HUB_ENDPOINT = f"tcp/{HUB_HOST}:{HUB_PORT}"
+GATEWAY_HOST, GATEWAY_PORT = "127.0.0.1", 8080
+GATEWAY_HTTP = f"{GATEWAY_HOST}:{GATEWAY_PORT}"
 ALIVE_PERIODS = 10.0
 RATE_OK = (0.8, 1.2)
 CAMERA_RATE_HZ = 10.0

@@ -1,6 +1,6 @@
 """The zenoh session every process opens, built from CLI flags, environment and an optional file.
 
-Default: peer mode on loopback — connect to the hub endpoint (``tcp/127.0.0.1:7447``, the router that
+Default: peer mode on loopback — connect to the hub endpoint (:data:`proto.streams.HUB_ENDPOINT`, the router that
 ``lostcargo up`` starts), listen on an ephemeral loopback port, multicast scouting off. Environment
 variables ``LOSTCARGO_MODE``, ``LOSTCARGO_CONNECT`` (comma separated), ``LOSTCARGO_LISTEN``,
 ``LOSTCARGO_ZENOH_CONFIG`` and ``LOSTCARGO_VEHICLE`` set the same things as the flags; flags win.
@@ -17,11 +17,10 @@ from typing import Literal
 
 import zenoh
 
-from proto.streams import DEFAULT_VEHICLE
+from proto.streams import DEFAULT_VEHICLE, HUB_ENDPOINT
 
 log = logging.getLogger(__name__)
 
-HUB_ENDPOINT = "tcp/127.0.0.1:7447"
 LOOPBACK_LISTEN = "tcp/127.0.0.1:0"
 Mode = Literal["peer", "client", "router"]
 

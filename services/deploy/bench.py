@@ -15,11 +15,12 @@ import tempfile
 import time
 from pathlib import Path
 
+from proto.streams import HUB_PORT
 from services.deploy.netns import Lab, unavailable_reason
 from services.deploy.profile import TlsSection, tls_patches
 
 ZENOH = Path(__file__).resolve().parents[2] / "deploy" / "zenoh"
-PORT = 7447
+PORT = HUB_PORT  # each lab node's router listens where a deployed node's would
 # namespaces of one host share /dev/shm: left on, zenoh would hand the frames over in shared memory
 # and only descriptors would cross the link. Separate machines cannot, so the bench turns it off.
 NO_SHM = ["--cfg", "transport/shared_memory/enabled:false"]

@@ -9,12 +9,14 @@ from __future__ import annotations
 import argparse
 import json
 
+from proto.streams import HUB_ENDPOINT
+
 from services.bench.bus import hop_figures
 
 
 def main() -> int:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--connect", default="tcp/127.0.0.1:7447")
+    parser.add_argument("--connect", default=HUB_ENDPOINT)
     parser.add_argument("--sender-netns", required=True)
     parser.add_argument("--frames-paced", type=int, default=60)
     parser.add_argument("--frames-flood", type=int, default=100)

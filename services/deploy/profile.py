@@ -48,7 +48,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, field_validator, model_validator
 
-from proto.streams import DEFAULT_VEHICLE
+from proto.streams import DEFAULT_VEHICLE, GATEWAY_HTTP, HUB_ENDPOINT
 from services.registry import PROCESSES
 
 EXTRA_PROCESSES = ("router", "gateway")
@@ -87,7 +87,7 @@ class _Section(BaseModel):
 
 
 class RouterSection(_Section):
-    listen: list[str] = Field(default_factory=lambda: ["tcp/127.0.0.1:7447"], min_length=1)
+    listen: list[str] = Field(default_factory=lambda: [HUB_ENDPOINT], min_length=1)
     connect: list[str] = Field(default_factory=list)
     zenoh_config: Path | None = None
 
@@ -96,7 +96,7 @@ class RouterSection(_Section):
 
 class BusSection(_Section):
     mode: Literal["peer", "client"] = "client"
-    connect: list[str] = Field(default_factory=lambda: ["tcp/127.0.0.1:7447"], min_length=1)
+    connect: list[str] = Field(default_factory=lambda: [HUB_ENDPOINT], min_length=1)
     listen: list[str] = Field(default_factory=list, description="peer mode only")
     zenoh_config: Path | None = None
 
@@ -118,7 +118,7 @@ class TlsSection(_Section):
 
 
 class GatewaySection(_Section):
-    http: str = "127.0.0.1:8080"
+    http: str = GATEWAY_HTTP
     state_dir: Path | None = None
     require: list[str] | None = None  # services /readyz waits for; default every service of the fleet
 

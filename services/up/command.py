@@ -14,18 +14,17 @@ import socket
 import sys
 import threading
 
-from services.common.bus import HUB_ENDPOINT, BusOptions, open_session
+from proto.streams import GATEWAY_HTTP, HUB_ENDPOINT
+from services.common.bus import BusOptions, open_session
 from services.up.supervisor import ChildSpec, RestartPolicy, Supervisor
 
 log = logging.getLogger("lostcargo.up")
 
-DEFAULT_HTTP = "127.0.0.1:8080"
-
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--source", default="synth", help="camera source: synth (default, looping) | laf:DIR[:split]")
-    parser.add_argument("--http", default=DEFAULT_HTTP, metavar="HOST:PORT",
-                        help=f"gateway address (default {DEFAULT_HTTP})")
+    parser.add_argument("--http", default=GATEWAY_HTTP, metavar="HOST:PORT",
+                        help=f"gateway address (default {GATEWAY_HTTP})")
     parser.add_argument("--hub", default=HUB_ENDPOINT, metavar="ENDPOINT", help=f"hub router endpoint (default {HUB_ENDPOINT})")
     parser.add_argument("--vehicle", default=None, help="vehicle name in the key expressions (default ego)")
     parser.add_argument("--state-dir", default=None,

@@ -12,12 +12,13 @@ from pathlib import Path
 
 import pytest
 
+from proto.streams import HUB_ENDPOINT
 from services.deploy.netns import Lab, Node, unavailable_reason
 from tests.conftest import stop_processes
 
 REPO = Path(__file__).resolve().parents[2]
 PYTHON = sys.executable
-CLIENT_BUS = ["--mode", "client", "--connect", "tcp/127.0.0.1:7447",
+CLIENT_BUS = ["--mode", "client", "--connect", HUB_ENDPOINT,
               "--zenoh-config", str(REPO / "deploy/zenoh/client.json5")]
 
 

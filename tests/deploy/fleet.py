@@ -5,12 +5,12 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from proto.streams import HUB_ENDPOINT, HUB_PORT
 from services.deploy.netns import Lab
 from services.deploy.profile import ProcessCommand, load_profile, profile_commands
 from tests.deploy.conftest import REPO, LabProcesses
 
 ZENOH = REPO / "deploy" / "zenoh"
-HUB_PORT = 7447
 
 
 def _toml_list(items: list[str]) -> str:
@@ -21,7 +21,7 @@ def write_profile(out: Path, node: str, services: list[str], listen: list[str], 
                   router_config: Path, tls: dict[str, Path] | None = None, extra: str = "") -> Path:
     text = [f'node = "{node}"', f"services = {_toml_list(services)}", "", "[router]",
             f"listen = {_toml_list(listen)}", f"connect = {_toml_list(connect)}", f'zenoh_config = "{router_config}"',
-            "", "[bus]", 'mode = "client"', 'connect = ["tcp/127.0.0.1:7447"]',
+            "", "[bus]", 'mode = "client"', f"connect = {_toml_list([HUB_ENDPOINT])}",
             f'zenoh_config = "{ZENOH / "client.json5"}"']
     if tls:
         text += ["", "[tls]", *(f'{k} = "{v}"' for k, v in tls.items())]
@@ -36,7 +36,7 @@ def star_profiles(lab: Lab, out: Path, hub: str, services: dict[str, list[str]],
     hub_ep = f"{scheme}/{lab[hub].address}:{HUB_PORT}"
     paths = {}
     for name in lab.nodes:
-        listen = ["tcp/127.0.0.1:7447", *([hub_ep] if name == hub else [])]
+        listen = [HUB_ENDPOINT, *([hub_ep] if name == hub else [])]
         connect = [] if name == hub else [hub_ep]
         paths[name] = write_profile(out, name, services.get(name, ["router"]), listen, connect, router_config(name),
                                     tls(name) if tls else None, (extra or {}).get(name, ""))

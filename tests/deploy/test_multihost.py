@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import pytest
 
+from proto.streams import GATEWAY_HTTP
 from tests.deploy.conftest import CLIENT_BUS, Watcher, alive, data, make_lab
 from tests.deploy.fleet import star_profiles, start_profile
 
@@ -163,7 +164,7 @@ def test_pipeline_on_three_nodes_survives_a_pulled_cable(request, tmp_path_facto
                     "tls": lambda node: {"root_ca": certs.ca_cert, "certificate": certs.cert(node),
                                          "private_key": certs.key(node)}}
     extra = {
-        "central": f'\n[gateway]\nhttp = "127.0.0.1:8080"\nstate_dir = "{tmp_path / "gateway"}"\n',
+        "central": f'\n[gateway]\nhttp = "{GATEWAY_HTTP}"\nstate_dir = "{tmp_path / "gateway"}"\n',
         # small, slow frames: the point is the transport, on a 2-core machine
         "sensor": ('\n[service.camera]\nset = ["synth_width=256", "synth_height=128", "rate_hz=2", '
                    f'"synth_frames=3", "cache_dir=\\"{tmp_path / "synth"}\\""]\n'
@@ -176,7 +177,7 @@ def test_pipeline_on_three_nodes_survives_a_pulled_cable(request, tmp_path_facto
     for node in ("central", "sensor", "gpu"):
         start_profile(procs, lab, node, profiles[node])
     status = Watcher(procs.start(lab["central"], "poll", "-m", "tests.deploy.poll_status",
-                                 "http://127.0.0.1:8080/status", stdout_pipe=True))
+                                 f"http://{GATEWAY_HTTP}/status", stdout_pipe=True))
 
     def ups(ev):
         return [e for e in ev if e["event"] == "status"]

@@ -8,6 +8,7 @@ import numpy as np
 
 from proto.messages import CameraModel
 from services.common.geometry import LAF_CAMERA_2048, road_disparity
+from services.uon.config import PAPER_STIXELS
 
 
 def _median_ms(fn, repetitions: int, warmup: int = 2) -> tuple[float, float]:
@@ -34,7 +35,7 @@ def _scene(width: int, height: int, seed: int = 0) -> tuple[np.ndarray, np.ndarr
 
 
 def bench_uon(model_path: str | None = None, repetitions: int = 20, width: int = 1024, height: int = 512,
-              intra_op_threads: int = 2, stixel_width: int = 8) -> dict:
+              intra_op_threads: int = 2, stixel_width: int = PAPER_STIXELS["stixel_width"]) -> dict:
     """Median timings (ms) of the UON channel at ``width`` x ``height`` on this machine's CPU/GPU."""
     from services.uon.config import UonConfig, resolve_model_path
     from services.uon.inference import load_checked

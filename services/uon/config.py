@@ -9,6 +9,10 @@ from pydantic import BaseModel, ConfigDict, Field
 REPO_ROOT = pathlib.Path(__file__).resolve().parents[2]
 DEFAULT_MODEL = "models/uon.onnx"
 KNOWN_PROVIDERS = ("CUDAExecutionProvider", "CPUExecutionProvider")
+# The paper's rule for UON stixels (§III-A, Algorithm 1): 8 px stixels, a row is obstacle where the
+# median of its pixels is, no cut on length or confidence. The pure function, training's validation
+# and the quick evaluation default to it; UonConfig's defaults are the settings tuned for the service.
+PAPER_STIXELS = {"stixel_width": 8, "obstacle_fraction": 0.5, "min_rows": 1, "min_confidence": 0.0}
 
 
 def resolve_model_path(path: str | pathlib.Path) -> pathlib.Path:

@@ -23,7 +23,10 @@ import numpy as np
 from proto.messages import UON_CLASSES
 from services.eval.metric import FrameTruth, ignore_band_px
 from services.eval.pixel import PixelTally
+from services.uon.config import DEFAULT_MODEL, PAPER_STIXELS, UonConfig
 from services.uon.labels import OBSTACLE, classes_from_labels
+
+INPUT_WIDTH = UonConfig.model_fields["input_width"].default
 
 
 class UonTally:
@@ -111,9 +114,10 @@ def _truth(f) -> tuple[np.ndarray, np.ndarray, float]:
 
 
 def evaluate(model_path: str, data: str, split: str = "test", limit: int | None = None,
-             input_width: int = 1024, stixel_width: int = 8, threads: int = 2, progress: bool = True,
+             input_width: int = INPUT_WIDTH, threads: int = 2, progress: bool = True,
              held_out_every: int | None = None, **stixel_options) -> dict:
-    """Figures of ``model_path`` on ``split`` of ``data``.
+    """Figures of ``model_path`` on ``split`` of ``data``; UON stixels by the paper's rule
+    (:data:`~services.uon.config.PAPER_STIXELS`) where ``stixel_options`` do not say otherwise.
 
     ``held_out_every=N`` keeps only every N-th frame (index % N == N - 1): with ``split="train"``
     and the training's ``--val-every`` these are exactly the frames training held out, so stixel
@@ -121,12 +125,12 @@ def evaluate(model_path: str, data: str, split: str = "test", limit: int | None 
     """
     from tqdm import tqdm
 
-    from services.uon.config import UonConfig, resolve_model_path
+    from services.uon.config import resolve_model_path
     from services.uon.inference import load_checked, probs_at
     from services.uon.pipeline import run_uon
 
-    cfg = UonConfig(model_path=model_path, input_width=input_width, stixel_width=stixel_width,
-                    intra_op_threads=threads, **stixel_options)
+    cfg = UonConfig(model_path=model_path, input_width=input_width, intra_op_threads=threads,
+                    **{**PAPER_STIXELS, **stixel_options})
     model = load_checked(resolve_model_path(model_path), cfg.providers, (threads, 1), input_width)
     ds, refs = _frames(data, split, held_out_every, limit)
     tally = UonTally()
@@ -143,8 +147,8 @@ def evaluate(model_path: str, data: str, split: str = "test", limit: int | None 
 
 
 def sweep(model_path: str, data: str, split: str = "train", held_out_every: int | None = 10,
-          input_width: int = 1024, threads: int = 2, min_confidence=(0.0, 0.5, 0.6, 0.7, 0.8, 0.9),
-          min_rows=(1, 2, 3), obstacle_fraction=(0.5, 0.25), stixel_width=(8,),
+          input_width: int = INPUT_WIDTH, threads: int = 2, min_confidence=(0.0, 0.5, 0.6, 0.7, 0.8, 0.9),
+          min_rows=(1, 2, 3), obstacle_fraction=(0.5, 0.25), stixel_width=(PAPER_STIXELS["stixel_width"],),
           progress: bool = True) -> list[dict]:
     """Object-level figures for a grid of stixel settings; the network runs once per frame.
 
@@ -154,7 +158,7 @@ def sweep(model_path: str, data: str, split: str = "train", held_out_every: int 
 
     from tqdm import tqdm
 
-    from services.uon.config import UonConfig, resolve_model_path
+    from services.uon.config import resolve_model_path
     from services.uon.inference import load_checked
     from services.uon.pipeline import stixels_from_probs
 
@@ -181,21 +185,21 @@ def sweep(model_path: str, data: str, split: str = "train", held_out_every: int 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--model", default="models/uon.onnx")
+    p.add_argument("--model", default=DEFAULT_MODEL)
     p.add_argument("--data", required=True)
     p.add_argument("--split", default="test")
     p.add_argument("--limit", type=int, default=None)
-    p.add_argument("--input-width", type=int, default=1024)
-    p.add_argument("--stixel-width", type=int, default=8)
-    p.add_argument("--obstacle-fraction", type=float, default=0.5)
-    p.add_argument("--min-rows", type=int, default=1)
-    p.add_argument("--min-confidence", type=float, default=0.0)
+    p.add_argument("--input-width", type=int, default=INPUT_WIDTH)
+    # the paper's rule unless told otherwise (the service's tuned settings are UonConfig's)
+    for name, value in PAPER_STIXELS.items():
+        p.add_argument("--" + name.replace("_", "-"), type=type(value), default=value)
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--held-out-every", type=int, default=None,
                    help="only every N-th frame (the frames `lostcargo train --val-every N` held out)")
     p.add_argument("--sweep", action="store_true", help="grid of stixel settings (use with --split train "
                                                         "--held-out-every N, never on test)")
-    p.add_argument("--sweep-widths", default="8", help="stixel widths of the sweep, comma separated")
+    p.add_argument("--sweep-widths", default=str(PAPER_STIXELS["stixel_width"]),
+                   help="stixel widths of the sweep, comma separated")
     a = p.parse_args(argv)
     t0 = time.time()
     if a.sweep:
@@ -203,9 +207,8 @@ def main(argv: list[str] | None = None) -> int:
         for row in sweep(a.model, a.data, a.split, a.held_out_every, a.input_width, a.threads, **grid):
             print(json.dumps({k: round(v, 3) if isinstance(v, float) else v for k, v in row.items()}))
         return 0
-    res = evaluate(a.model, a.data, a.split, a.limit, a.input_width, a.stixel_width, a.threads,
-                   held_out_every=a.held_out_every, obstacle_fraction=a.obstacle_fraction, min_rows=a.min_rows,
-                   min_confidence=a.min_confidence)
+    res = evaluate(a.model, a.data, a.split, a.limit, a.input_width, a.threads, held_out_every=a.held_out_every,
+                   **{name: getattr(a, name) for name in PAPER_STIXELS})
     res["wall_s"] = round(time.time() - t0, 1)
     json.dump(res, sys.stdout, indent=1)
     print()

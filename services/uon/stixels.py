@@ -18,6 +18,7 @@ import numpy as np
 from proto.messages import CHANNEL_UON, CameraModel
 from services.common.geometry import depth_m, metric_height_m
 from services.common.stixels import make_columns, select
+from services.uon.config import PAPER_STIXELS
 from services.uon.labels import BACKGROUND, OBSTACLE
 
 
@@ -76,7 +77,8 @@ def _aligned(argmax: np.ndarray, sw: int, obstacle_fraction: float) -> tuple[np.
     return counts, widths, counts >= obstacle_fraction * widths[None, :]
 
 
-def aligned_obstacle(argmax: np.ndarray, stixel_width: int, obstacle_fraction: float = 0.5) -> np.ndarray:
+def aligned_obstacle(argmax: np.ndarray, stixel_width: int,
+                     obstacle_fraction: float = PAPER_STIXELS["obstacle_fraction"]) -> np.ndarray:
     """(H, W) class indices -> (H, ceil(W / stixel_width)) bool: the aligned obstacle label.
 
     Example:
@@ -168,9 +170,10 @@ def _metric(disp_mean: np.ndarray, rows: np.ndarray, camera: CameraModel | None)
 
 
 def uon_stixels(argmax: np.ndarray, disparity: np.ndarray | None, camera: CameraModel | None,
-                stixel_width: int = 8, probs: np.ndarray | None = None, *,
-                obstacle_fraction: float = 0.5, min_rows: int = 1,
-                min_confidence: float = 0.0) -> dict[str, np.ndarray]:
+                stixel_width: int = PAPER_STIXELS["stixel_width"], probs: np.ndarray | None = None, *,
+                obstacle_fraction: float = PAPER_STIXELS["obstacle_fraction"],
+                min_rows: int = PAPER_STIXELS["min_rows"],
+                min_confidence: float = PAPER_STIXELS["min_confidence"]) -> dict[str, np.ndarray]:
     """UON stixel columns on the grid of ``argmax``.
 
     Args:

@@ -24,6 +24,7 @@ from tqdm import tqdm
 
 from services.common.geometry import LAF_CAMERA_2048
 from services.eval.metric import ignore_band_px
+from services.uon.config import PAPER_STIXELS
 from services.uon.data import Augment, CropSampler, Frame, load_frames
 from services.uon.evaluate import UonTally
 from services.uon.labels import OBSTACLE, labels_from_classes
@@ -53,7 +54,7 @@ class TrainOptions:
     scale_min: float = 0.7
     scale_max: float = 1.4
     val_every: int = 10  # every val_every-th frame of the train split is held out for validation
-    stixel_width: int = 8
+    stixel_width: int = 8  # of the validation's stixels: PAPER_STIXELS (train_command reads literals here)
     seed: int = 0
     threads: int = 2
     device: str = "auto"  # auto = cuda when present, else cpu
@@ -86,8 +87,8 @@ def class_weights(obstacle_weight: float) -> torch.Tensor:
 
 
 @torch.no_grad()
-def validate(net: torch.nn.Module, frames: list[Frame], device: torch.device, stixel_width: int = 8,
-             progress: bool = False) -> dict[str, float]:
+def validate(net: torch.nn.Module, frames: list[Frame], device: torch.device,
+             stixel_width: int = PAPER_STIXELS["stixel_width"], progress: bool = False) -> dict[str, float]:
     """Pixel and object metrics of ``net`` on full ``frames`` (the deployed softmax path)."""
     was = net.training
     net.eval()

@@ -77,22 +77,24 @@ def test_garbage_file_is_refused(tmp_path):
         load_checked(bad)
 
 
-def test_model_without_softmax_is_refused(tmp_path):
-    net = build("fast", 4).eval()
-    path = tmp_path / "logits.onnx"
+def _raw_export(module: torch.nn.Module, path) -> None:
+    """``module`` as ONNX with the deployed input/output names but none of export_onnx's checks."""
     with torch.no_grad():
-        torch.onnx.export(net, (torch.zeros(1, 3, 32, 64),), str(path), dynamo=False, input_names=["image"],
-                          output_names=["probs"], dynamic_axes={"image": {2: "h", 3: "w"}, "probs": {2: "h", 3: "w"}})
+        torch.onnx.export(module.eval(), (torch.zeros(1, 3, 32, 64),), str(path), dynamo=False,
+                          input_names=["image"], output_names=["probs"],
+                          dynamic_axes={"image": {2: "h", 3: "w"}, "probs": {2: "h", 3: "w"}})
+
+
+def test_model_without_softmax_is_refused(tmp_path):
+    path = tmp_path / "logits.onnx"
+    _raw_export(build("fast", 4), path)
     with pytest.raises(ModelLoadError, match="not probabilities"):
         load_checked(path)
 
 
 def test_model_with_wrong_channel_count_is_refused(tmp_path):
-    conv = torch.nn.Sequential(torch.nn.Conv2d(3, 2, 1), torch.nn.Softmax(1)).eval()
     path = tmp_path / "two.onnx"
-    with torch.no_grad():
-        torch.onnx.export(conv, (torch.zeros(1, 3, 32, 64),), str(path), dynamo=False, input_names=["image"],
-                          output_names=["probs"], dynamic_axes={"image": {2: "h", 3: "w"}, "probs": {2: "h", 3: "w"}})
+    _raw_export(torch.nn.Sequential(torch.nn.Conv2d(3, 2, 1), torch.nn.Softmax(1)), path)
     with pytest.raises(ModelLoadError, match="outputs shape"):
         load_checked(path)
 

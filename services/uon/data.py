@@ -96,7 +96,7 @@ def frame_from_arrays(left: np.ndarray, labels: np.ndarray, instances: np.ndarra
     cls = classes_from_labels(labels)
     inst = np.zeros(cls.shape, np.int32) if instances is None else np.asarray(instances, dtype=np.int32)
     disp = None if disparity is None else np.asarray(disparity, np.float32)
-    if width and width != img.shape[1]:
+    if width and width < img.shape[1]:  # only ever downscaled: upsampling adds nothing to learn from
         s = width / img.shape[1]
         h = int(round(img.shape[0] * s))
         img = cv2.resize(img, (width, h), interpolation=cv2.INTER_AREA)

@@ -15,6 +15,7 @@ import logging
 import math
 import pathlib
 import random
+import shutil
 import time
 
 import numpy as np
@@ -59,7 +60,7 @@ class TrainOptions:
     threads: int = 2
     device: str = "auto"  # auto = cuda when present, else cpu
     checkpoints: str = "data/checkpoints"
-    resume: bool = False
+    resume: bool | str = False  # True: CHECKPOINTS/last.pt; a path: that checkpoint (e.g. models/uon.pt)
     max_minutes: float | None = None
     limit_frames: int | None = None
     progress: bool = True
@@ -199,16 +200,25 @@ def train(opts: TrainOptions) -> dict:
     state = None
     last = ckpt_dir / "last.pt"
     if opts.resume:
-        if not last.exists():
-            raise FileNotFoundError(f"--resume given but {last} does not exist")
-        state = torch.load(last, map_location="cpu", weights_only=False)
+        src = last if opts.resume is True else pathlib.Path(opts.resume)
+        if not src.exists():
+            raise FileNotFoundError(f"--resume given but {src} does not exist")
+        state = torch.load(src, map_location="cpu", weights_only=False)
         saved = state.get("options", {})
         for key in ("arch", "width"):
             if saved.get(key) != getattr(opts, key):
                 raise ValueError(f"checkpoint {last} has {key}={saved.get(key)!r}, options say {getattr(opts, key)!r}")
-        log.info("resuming from %s at epoch %d", last, state["epoch"])
-    frames = load_frames(opts.data, "train", opts.image_width, opts.limit_frames, opts.progress)
-    train_frames, val_frames = split_train_val(frames, opts.val_every)
+        log.info("resuming from %s at epoch %d, step %d", src, state["epoch"], state["step"])
+        # a resumed run continues its schedule: epochs and the time budget count on from the checkpoint
+        opts = dataclasses.replace(opts, epochs=opts.epochs + state["epoch"])
+        state["elapsed_s"] = 0.0  # the time budget is this run's
+        state["runs"] = state.get("runs", []) + [{"from_step": state["step"], "data": opts.data}]
+    train_frames, val_frames = [], []
+    for root in str(opts.data).split(","):  # several folders: each split into train and validation frames
+        frames = load_frames(root, "train", opts.image_width, opts.limit_frames, opts.progress)
+        t, v = split_train_val(frames, opts.val_every)
+        train_frames += t
+        val_frames += with_pasted_obstacles(v, seed=opts.seed)
     ckpt_dir.mkdir(parents=True, exist_ok=True)
     log.info("%d training frames, %d validation frames (held out of the train split)", len(train_frames), len(val_frames))
 
@@ -221,8 +231,33 @@ def train(opts: TrainOptions) -> dict:
                         "metrics": st["history"][-1]}, ckpt_dir / "best.pt")
         (ckpt_dir / "history.json").write_text(json.dumps(st["history"], indent=1))
 
-    fit(train_frames, val_frames, opts, state, on_epoch)
-    return export_checkpoint(ckpt_dir / "best.pt", opts.out)
+    _, state = fit(train_frames, val_frames, opts, state, on_epoch)
+    summary = export_checkpoint(ckpt_dir / "best.pt", opts.out)
+    # the small training checkpoint beside the ONNX file: `lostcargo train --resume models/uon.pt` goes on
+    beside = pathlib.Path(opts.out).with_suffix(".pt")
+    shutil.copyfile(last, beside)
+    summary["checkpoint"] = str(beside)
+    summary["cumulative_steps"] = state["step"]
+    return summary
+
+
+def with_pasted_obstacles(frames: list[Frame], seed: int = 0, per_frame: float = 4.0) -> list[Frame]:
+    """Validation copies of ``frames`` with a fixed set of pasted obstacles (same every epoch and run),
+    so frames without obstacles of their own (real road images) still measure obstacle AP."""
+    from services.uon.composite import PasteOptions, paste_obstacles
+
+    rng = np.random.default_rng([seed, 7])
+    out = []
+    for f in frames:
+        if f.camera is None:
+            out.append(f)
+            continue
+        img, cls, inst = f.image.astype(np.float32), f.classes.copy(), f.instances.copy()
+        depth, cam = f.depth(0, cls.shape[0], 0, cls.shape[1])
+        paste_obstacles(rng, img, cls, inst, depth, cam, PasteOptions(per_crop=per_frame))
+        out.append(Frame(np.clip(img + 0.5, 0, 255).astype(np.uint8), cls, inst, f.name + "+pasted", f.camera,
+                         f.disparity))
+    return out
 
 
 def export_checkpoint(ckpt_path: str | pathlib.Path, out: str | pathlib.Path) -> dict:

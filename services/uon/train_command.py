@@ -33,7 +33,8 @@ def _defaults():
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     d = _defaults()
     a = parser.add_argument
-    a("--data", required=True, help="Lost and Found style folder holding the train split (never the test split)")
+    a("--data", required=True, nargs="+", help="Lost and Found style folders holding a train split (rendered style A, "
+      "imported real frames; never a test split or a held-out style)")
     a("--out", default=d["out"], help=f"ONNX file to write (default {d['out']})")
     a("--arch", default=d["arch"], choices=("fast", "googlenet"),
       help="fast: CPU encoder-decoder (default); googlenet: the paper's FCN-GoogLeNet")
@@ -42,7 +43,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     a("--steps-per-epoch", type=int, default=d["steps_per_epoch"])
     a("--batch-size", type=int, default=d["batch_size"])
     a("--crop", type=int, nargs=2, default=[d["crop_h"], d["crop_w"]], metavar=("H", "W"), help="crop size in px")
-    a("--image-width", type=int, default=d["image_width"], help="frames are resized to this width first")
+    a("--image-width", type=int, default=d["image_width"], help="wider frames are downscaled to this width first")
     a("--lr", type=float, default=d["lr"])
     a("--weight-decay", type=float, default=d["weight_decay"])
     a("--obstacle-weight", type=float, default=d["obstacle_weight"], help="cross-entropy weight of the obstacle class")
@@ -53,7 +54,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     a("--threads", type=int, default=d["threads"], help="torch CPU threads")
     a("--device", default=d["device"], help="auto (cuda when present), cpu or cuda")
     a("--checkpoints", default=d["checkpoints"], help="folder for last.pt, best.pt and history.json")
-    a("--resume", action="store_true", help="continue from CHECKPOINTS/last.pt")
+    a("--resume", nargs="?", const=True, default=False, metavar="CKPT",
+      help="continue training: from CKPT (e.g. models/uon.pt, written beside --out) or CHECKPOINTS/last.pt")
     a("--max-minutes", type=float, default=None, help="wall-time budget; the learning rate anneals to fit it")
     a("--limit-frames", type=int, default=None, help="use only the first N frames")
     a("--export-only", metavar="CKPT", default=None, help="skip training; export this checkpoint to --out")
@@ -67,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
         summary = export_checkpoint(args.export_only, args.out)
     else:
         opts = TrainOptions(
-            data=args.data, out=args.out, arch=args.arch, width=args.width, epochs=args.epochs,
+            data=",".join(args.data), out=args.out, arch=args.arch, width=args.width, epochs=args.epochs,
             steps_per_epoch=args.steps_per_epoch, batch_size=args.batch_size, crop_h=args.crop[0],
             crop_w=args.crop[1], image_width=args.image_width, lr=args.lr, weight_decay=args.weight_decay,
             obstacle_weight=args.obstacle_weight, p_obstacle=args.p_obstacle, scale_min=args.scale[0],

@@ -46,9 +46,11 @@ def test_one_event_is_framed_once_and_every_viewer_gets_those_bytes():
         # a viewer further behind than the ring skips to the oldest event kept, counted
         slow = got[0][1]
         for i in range(6):
-            hub._append(f"e{i}".encode())
+            hub.publish("e", str(i).encode())
+        await asyncio.sleep(0.05)  # the appends run on the loop
         frames, _ = hub.since(slow)
-        assert frames == [b"e2", b"e3", b"e4", b"e5"] and hub.skipped == 2
+        assert [f.split(b"data: ")[1] for f in frames] == [b"2\n\n", b"3\n\n", b"4\n\n", b"5\n\n"]
+        assert hub.skipped == 2
         for _ in cursors:
             hub.leave()
 

@@ -1,7 +1,7 @@
 """`lostcargo bench [SECTION ...]`: one JSON document of timings, medians over repetitions.
 
-Each section is a function returning ``{figure_with_unit: value, ...}``; a section whose code is not
-in this build says so instead of inventing figures.
+Each section is a function returning ``{figure_with_unit: value, ...}``; a section that cannot
+measure on this machine returns ``{"skipped": reason}`` instead of inventing figures.
 """
 
 from __future__ import annotations

@@ -148,6 +148,12 @@ class _Boxes:
         """(n,) sums of an (H, W) image over each stixel box."""
         return self.sums(_band_sums(img, self.sw, self.ncols, self.used))
 
+    def confidences(self, probs: np.ndarray, area: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(n,) mean p(obstacle) and mean p(obstacle) + p(background) (eq. 3) over each box."""
+        p_obs = self.image_sums(probs[OBSTACLE]) / area
+        p_bg = self.image_sums(probs[BACKGROUND]) / area
+        return p_obs, np.clip(p_obs + p_bg, 0.0, 1.0)
+
     def mean_disparity(self, disparity: np.ndarray) -> np.ndarray:
         """(n,) mean of the valid (finite, > 0) disparities in each box, 0 where there is none."""
         d = _band_view(disparity.astype(np.float32, copy=False), self.sw, self.ncols)[:, self.used, :]
@@ -213,14 +219,7 @@ def uon_stixels(argmax: np.ndarray, disparity: np.ndarray | None, camera: Camera
     n_obst = c_obst[v1, col] - c_obst[v0, col]
     boxes = _Boxes(col, v0, v1, sw, ncols)
     disp_mean = np.zeros(n) if disparity is None else boxes.mean_disparity(disparity)
-    if probs is not None:
-        p_obs = boxes.image_sums(probs[OBSTACLE]) / area
-        p_bg = boxes.image_sums(probs[BACKGROUND]) / area
-        confidence = p_obs
-        p_uon = np.clip(p_obs + p_bg, 0.0, 1.0)
-    else:
-        confidence = n_obst / area
-        p_uon = confidence
+    confidence, p_uon = (n_obst / area,) * 2 if probs is None else boxes.confidences(probs, area)
     distance, height = _metric(disp_mean, v1 - v0, camera if disparity is not None else None)
 
     cols = make_columns(

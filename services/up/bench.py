@@ -1,6 +1,6 @@
 """`lostcargo bench pipeline`: the whole system as `lostcargo up` runs it, measured from the outside.
 
-Starts `lostcargo up` (every process of this build plus the gateway, on a private hub and HTTP port),
+Starts `lostcargo up` (every process plus the gateway, on a private hub and HTTP port),
 waits for the first fused frame, then listens to ``camera.stereo`` and ``fusion.stixels`` for
 ``repeats`` windows of ``window_s`` seconds. Fused frames per second is the median over the windows;
 camera-to-fusion latency is the fused frame's arrival time minus its capture stamp (one host, one

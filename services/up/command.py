@@ -1,4 +1,4 @@
-"""`lostcargo up`: the hub router, every service of this build and the gateway, supervised.
+"""`lostcargo up`: the hub router, every service and the gateway, supervised.
 
 Each is a separate OS process (``python -m services.cli ...``) on a loopback zenoh network whose
 hub is an embedded router. Ctrl-C or SIGTERM stops them all (services and gateway first, the hub

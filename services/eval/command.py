@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import itertools
 import json
 import logging
 import pathlib
@@ -19,7 +20,12 @@ DEFAULT_METHODS = ("fpht", "uon", "fusion-and", "fusion-or", "fusion-prob")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--data", required=True, help="dataset root (leftImg8bit/, rightImg8bit/, gtCoarse/, ...)")
+    source = parser.add_mutually_exclusive_group(required=True)
+    source.add_argument("--data", help="dataset root (leftImg8bit/, rightImg8bit/, gtCoarse/, ...)")
+    source.add_argument("--replay", metavar="IN.mcap",
+                        help="a recording with ground truth (lostcargo record): the channels' recorded outputs are "
+                             "scored as the running system published them; a recording of camera frames only is "
+                             "run through the services' steps")
     parser.add_argument("--split", default="test", help="split folder (default test)")
     parser.add_argument("--methods", nargs="+", default=None,
                         help=f"methods to evaluate (default {' '.join(DEFAULT_METHODS)} plus the stixel "
@@ -105,12 +111,9 @@ def make_detector(pipe, sink=None):
     return detect
 
 
-def run(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
+def dataset_frames(args) -> tuple[str, int, object]:
+    """(dataset name, frame count, frame iterator) of ``--data``."""
     from services.camera.laf import LafDataset
-    from services.eval.runner import Evaluation, run_frames, write_report
-    from services.fusion.pipeline import METHODS, PROB_VARIANTS, Pipeline
 
     root = pathlib.Path(args.data)
     if not root.is_dir():
@@ -124,30 +127,93 @@ def run(args: argparse.Namespace) -> int:
         refs = refs[: max(args.limit, 0)]
     if not refs:
         raise SystemExit(f"no frames in {root} split {args.split!r}")
+    return str(root), len(refs), (dataset.load(ref) for ref in refs)
+
+
+def recording_frames(args):
+    """(frame count, (camera message, frame) iterator) of ``--replay``."""
+    from services.eval.replay import replayed_frames
+    from services.record.reader import open_recording
+
+    with open_recording(args.replay) as rec:
+        n = rec.count(["camera.stereo"]) if "camera.stereo" in rec.streams else 0
+        has_outputs = "fusion.stixels" in rec.streams
+    if n == 0:
+        raise SystemExit(f"lostcargo eval: {args.replay} holds no camera.stereo frames")
+    if args.limit is not None:
+        n = min(n, max(args.limit, 0))
+    return n, has_outputs, itertools.islice(replayed_frames(args.replay), n)
+
+
+def recorded_detector(args, fusion):
+    """(source, frame_id) → FrameResult from the recorded channel outputs."""
+    from services.eval.replay import methods_of, recorded_outputs
+    from services.eval.runner import FrameResult, upsample_score
+    from services.uon.inference import dequantise
+
+    outputs = recorded_outputs(args.replay)
+
+    def detect(pair):
+        msg, frame = pair
+        rec = outputs.get((msg.header.source, msg.header.frame_id))
+        if rec is None or "fusion" not in rec.stixels:
+            return None
+        score = None if rec.obstacle_u8 is None else upsample_score(dequantise(rec.obstacle_u8), frame.labels.shape)
+        return FrameResult(methods=methods_of(rec, fusion), obstacle_score=score)
+
+    return detect
+
+
+def run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from services.eval.misses import MissSheet
+    from services.eval.runner import Evaluation, run_frames, write_report
+    from services.fusion.pipeline import METHODS, PROB_VARIANTS, Pipeline
 
     cfgs = channel_configs(args.set, args.p_thresh)
     fusion = cfgs["fusion"]
-    try:
-        pipe = Pipeline.build(args.model, stereo_cfg=cfgs["stereo"], uon_cfg=cfgs["uon"], fpht_cfg=cfgs["fpht"],
-                              fusion_cfg=fusion, threads=args.threads, processing_width=args.width,
-                              prob_variants=PROB_VARIANTS)
-    except (ValueError, OSError) as exc:
-        raise SystemExit(f"lostcargo eval: {exc}") from None
-    available = list(METHODS) + list(pipe.variants) + list(pipe.extra)
+    recorded = False
+    if args.replay:
+        try:
+            total, recorded, pairs = recording_frames(args)
+        except ValueError as exc:  # RecordingError names the file and the problem
+            raise SystemExit(f"lostcargo eval: {exc}") from None
+        name = str(args.replay)
+        frames = (frame for _, frame in pairs) if not recorded else pairs
+    else:
+        name, total, frames = dataset_frames(args)
+    pipe = None
+    if not recorded:
+        try:
+            pipe = Pipeline.build(args.model, stereo_cfg=cfgs["stereo"], uon_cfg=cfgs["uon"], fpht_cfg=cfgs["fpht"],
+                                  fusion_cfg=fusion, threads=args.threads, processing_width=args.width,
+                                  prob_variants=PROB_VARIANTS)
+        except (ValueError, OSError) as exc:
+            raise SystemExit(f"lostcargo eval: {exc}") from None
+    available = list(METHODS) + (list(pipe.variants) + list(pipe.extra) if pipe else [])
     methods = parse_methods(args.methods, available)
 
-    evaluation = Evaluation(methods, fusion_prior=fusion.p_prior, fusion_thresh=fusion.p_thresh)
-    frames = (dataset.load(ref) for ref in refs)
+    sheet = MissSheet("fusion-prob") if {"uon", "fpht", "fusion-prob"} <= set(methods) else None
+    evaluation = Evaluation(methods, fusion_prior=fusion.p_prior, fusion_thresh=fusion.p_thresh, sheet=sheet)
     with contextlib.ExitStack() as stack:
         sink = None
         if args.stixels_out:
             out = stack.enter_context(open(args.stixels_out, "w"))
             sink = lambda rec: out.write(json.dumps(rec, allow_nan=True) + "\n")  # noqa: E731 - inf distances stay inf
-        bar = stack.enter_context(tqdm(total=len(refs), desc="eval", unit="frame", disable=args.no_progress,
+        bar = stack.enter_context(tqdm(total=total, desc="eval", unit="frame", disable=args.no_progress,
                                        file=sys.stderr))
-        run_frames(frames, make_detector(pipe, sink), evaluation, progress=bar)
-    metrics = evaluation.metrics(dataset=str(root), split=args.split)
-    files = write_report(metrics, pathlib.Path(args.out))
+        detect = recorded_detector(args, fusion) if recorded else make_detector(pipe, sink)
+        try:
+            run_frames(frames, detect, evaluation, progress=bar,
+                       truth=(lambda pair: pair[1]) if recorded else (lambda frame: frame))
+        except ValueError as exc:  # a recording that turns out damaged or without ground truth
+            raise SystemExit(f"lostcargo eval: {exc}") from None
+    metrics = evaluation.metrics(dataset=name, split=args.split if not args.replay else "recording")
+    if evaluation.skipped:
+        print(f"{evaluation.skipped} recorded camera frame(s) had no fused output and are not scored",
+              file=sys.stderr)
+    files = write_report(metrics, pathlib.Path(args.out), sheet)
     for name in methods:
         s = metrics["methods"][name]
         print(f"{name:18s} detection {100 * s['detection_rate']:5.1f} %  FP/frame {s['fp_per_frame']:.3f}  "

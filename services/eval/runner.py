@@ -16,6 +16,7 @@ import cv2
 import numpy as np
 
 from services.eval.metric import FrameTruth, MetricConfig, ignore_band_px
+from services.eval.misses import MissSheet, contact_sheet
 from services.eval.pixel import PixelTally
 from services.eval.prior import FphtPriorTally
 from services.eval.tally import GtObject, MethodTally, ThresholdSweep
@@ -64,10 +65,13 @@ def gt_objects(frame) -> list[GtObject]:
 
 class Evaluation:
     def __init__(self, methods: Iterable[str], metric: MetricConfig = MetricConfig(),
-                 thresholds=SWEEP_THRESHOLDS, fusion_prior: float = 0.5, fusion_thresh: float = 0.7) -> None:
+                 thresholds=SWEEP_THRESHOLDS, fusion_prior: float = 0.5, fusion_thresh: float = 0.7,
+                 sheet: MissSheet | None = None) -> None:
         """``fusion_prior`` / ``fusion_thresh``: p_UOpr the candidates' confidences were computed
-        with and the working threshold (for the sweep over the prior)."""
+        with and the working threshold (for the sweep over the prior). ``sheet`` collects why
+        each miss is missed (frames given with their left image)."""
         self.methods = list(methods)
+        self.sheet = sheet
         self.fusion_prior = fusion_prior
         self.fusion_thresh = fusion_thresh
         self.metric = metric
@@ -77,11 +81,13 @@ class Evaluation:
         self.pixel = PixelTally()
         self.fpht_prior = FphtPriorTally()
         self.frames = 0
+        self.skipped = 0  # frames without a result (a recording's frame that was never fused)
         self.timings: dict[str, list[float]] = {}
 
     def add(self, labels: np.ndarray, instances: np.ndarray, fx_px: float, objects: list[GtObject],
-            result: FrameResult) -> None:
-        """Judge one frame. ``fx_px``: focal length of the label image (sets the ignore band)."""
+            result: FrameResult, left: np.ndarray | None = None, name: str = "") -> None:
+        """Judge one frame. ``fx_px``: focal length of the label image (sets the ignore band);
+        ``left`` and ``name``: the frame's left image and name, for the miss sheet."""
         missing = [name for name in self.methods if name not in result.methods]
         if missing:
             raise KeyError(f"method(s) {missing} produced no result (have {sorted(result.methods)})")
@@ -99,11 +105,14 @@ class Evaluation:
             self.pixel.add(result.obstacle_score, labels)
         for k, v in (result.timings_ms or {}).items():
             self.timings.setdefault(k, []).append(v)
+        if self.sheet is not None and left is not None:
+            self.sheet.add(name, left, truth, objects, result)
 
     def metrics(self, dataset: str, split: str) -> dict:
         objects = self.tallies[self.methods[0]].objects if self.methods else 0
         out = {
-            "dataset": dataset, "split": split, "frames": self.frames, "objects": objects,
+            "dataset": dataset, "split": split, "frames": self.frames, "frames_without_result": self.skipped,
+            "objects": objects,
             "methods": {m: t.summary() for m, t in self.tallies.items()},
             "metric": {"fp_overlap": self.metric.fp_overlap, "tp_overlap": self.metric.tp_overlap,
                        "ignore_band_deg": self.metric.ignore_band_deg},
@@ -116,6 +125,8 @@ class Evaluation:
             out["fpht_prior"] = self.fpht_prior.summary()
         if self.pixel.pos.sum() or self.pixel.neg.sum():
             out["pixel"] = {"score": "uon p(obstacle)", "pixels": "free space ∪ obstacle", **self.pixel.summary()}
+        if self.sheet is not None:
+            out["misses"] = self.sheet.summary()
         if self.timings:
             out["timings_ms_median"] = {k: float(np.median(v)) for k, v in self.timings.items()}
         return out
@@ -147,7 +158,14 @@ def table_markdown(metrics: dict) -> str:
     if px and px.get("ap") is not None:
         pixel = (f"\nPixel level (UON p(obstacle), free space ∪ obstacle pixels): AP {100 * px['ap']:.1f} %, "
                  f"FPR at 95 % TPR {100 * px['fpr_at_95_tpr']:.1f} %.\n")
-    return caption + head + "\n".join(rows) + "\n" + pixel
+    misses = metrics.get("misses")
+    why = ""
+    if misses:
+        reasons = ", ".join(f"{k} {v}" for k, v in misses["miss_reasons"].items()) or "none"
+        fps = ", ".join(f"{k} {v}" for k, v in misses["false_positives_by_channel"].items()) or "none"
+        why = (f"\n{misses['method']}: {misses['misses']} missed instances ({reasons}); "
+               f"{misses['false_positives']} false positives by channel ({fps}). Every one in misses.json.\n")
+    return caption + head + "\n".join(rows) + "\n" + pixel + why
 
 
 def _rate_or_none(v):
@@ -202,9 +220,23 @@ def write_plots(metrics: dict, out: Path) -> list[Path]:
     return paths
 
 
-def write_report(metrics: dict, out: Path) -> dict[str, Path]:
+def write_sheet(sheet: MissSheet, out: Path) -> dict[str, Path]:
+    """misses.json (every miss and false positive) and the two contact sheets."""
+    files = {"misses": out / "misses.json"}
+    files["misses"].write_text(json.dumps(sheet.document(), indent=1, allow_nan=True) + "\n")
+    for name, tiles in (("misses_sheet", sheet.miss_tiles), ("false_positives_sheet", sheet.fp_tiles)):
+        img = contact_sheet(tiles)
+        if img is not None:
+            files[name] = out / f"{name}.png"
+            cv2.imwrite(str(files[name]), np.ascontiguousarray(img[..., ::-1]))
+    return files
+
+
+def write_report(metrics: dict, out: Path, sheet: MissSheet | None = None) -> dict[str, Path]:
     out.mkdir(parents=True, exist_ok=True)
     files = {"metrics": out / "metrics.json", "table": out / "table.md"}
+    if sheet is not None:
+        files.update(write_sheet(sheet, out))
     files["metrics"].write_text(json.dumps(metrics, indent=2, allow_nan=False, default=_json_default) + "\n")
     files["table"].write_text(table_markdown(metrics))
     for p in write_plots(metrics, out):
@@ -225,12 +257,19 @@ def upsample_score(score: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     return cv2.resize(np.asarray(score, np.float32), (shape[1], shape[0]), interpolation=cv2.INTER_LINEAR)
 
 
-def run_frames(frames: Iterable, detect: Callable, evaluation: Evaluation, progress=None) -> Evaluation:
-    """Feed frames (objects with ``labels``, ``instances``, ``camera``, ``instances_gt()``)."""
-    for frame in frames:
-        result = detect(frame)
-        evaluation.add(np.asarray(frame.labels), np.asarray(frame.instances), float(frame.camera.fx),
-                       gt_objects(frame), result)
+def run_frames(frames: Iterable, detect: Callable, evaluation: Evaluation, progress=None,
+               truth: Callable = lambda item: item) -> Evaluation:
+    """Feed frames: ``detect(item)`` gives a FrameResult (None: no result, counted as skipped) and
+    ``truth(item)`` the object with ``labels``, ``instances``, ``camera``, ``instances_gt()``."""
+    for item in frames:
+        result = detect(item)
+        frame = truth(item)
+        if result is None:
+            evaluation.skipped += 1
+        else:
+                evaluation.add(np.asarray(frame.labels), np.asarray(frame.instances), float(frame.camera.fx),
+                           gt_objects(frame), result, left=getattr(frame, "left", None),
+                           name=getattr(getattr(frame, "ref", None), "stem", ""))
         if progress is not None:
             progress.update(1)
     return evaluation

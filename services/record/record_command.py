@@ -104,6 +104,7 @@ def record(rec: Recorder, session, vehicle: str, names: list[str], args: argpars
     stop = threading.Event()
     previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
     subs = [session.declare_subscriber(streams.pattern(vehicle, n), intake.callback(n)) for n in names]
+    print(f"lostcargo record: recording {len(names)} streams into {rec.path}", file=sys.stderr, flush=True)
     deadline = time.monotonic() + args.duration if args.duration else None
     try:
         with tqdm(desc=f"record {rec.path.name}", unit="msg", disable=args.no_progress, file=sys.stderr) as bar:

@@ -1,0 +1,87 @@
+"""Evaluation of a recording (``lostcargo eval --replay IN.mcap``).
+
+A recording of the running system carries the camera frames with their ground truth and what the
+channels published (uon/fpht/fusion stixels, the heat map). Those outputs are scored as they were
+recorded: the figures are the running system's own. A recording of camera frames alone is run
+through the services' steps instead (exactly as ``eval --data`` does).
+"""
+
+from __future__ import annotations
+
+import collections
+from dataclasses import dataclass, field
+from typing import Iterator
+
+import numpy as np
+
+from proto import ProtoError
+from proto import messages as m
+from proto.schema import decode
+from services.camera.laf import FrameRef, LafFrame
+from services.common.stixels import make_columns
+from services.fusion import core
+from services.fusion.config import FusionConfig
+from services.fusion.frame import columns_of
+from services.uon.inference import dequantise
+
+OUTPUT_STREAMS = {"uon.stixels": "uon", "fpht.stixels": "fpht", "fusion.stixels": "fusion"}
+HEATMAP_STREAM = "uon.heatmap"
+
+
+class ReplayError(ValueError):
+    """A recording that cannot be evaluated; the message says why."""
+
+
+@dataclass
+class RecordedOutputs:
+    stixels: dict[str, m.StixelFrame] = field(default_factory=dict)  # "uon" | "fpht" | "fusion"
+    obstacle_u8: np.ndarray | None = None  # the heat map's p(obstacle) channel, uint8 p·255
+
+
+def laf_frame(frame: m.StereoFrame) -> LafFrame:
+    """A recorded camera frame as the evaluation's frame (ground truth required)."""
+    gt = frame.ground_truth
+    if gt is None:
+        raise ReplayError(f"camera frame {frame.header.frame_id} ({frame.header.source}) carries no ground truth; "
+                          "record with the camera's ground_truth option on")
+    scene, _, stem = frame.header.source.rpartition("/")
+    try:
+        ref = FrameRef.parse(stem, scene or None)
+    except ValueError:  # a source that is not a Lost and Found stem: name it by its frame id
+        ref = FrameRef("recording", 0, frame.header.frame_id)
+    return LafFrame(ref=ref, left=frame.left, right=frame.right, camera=frame.camera, disparity=gt.disparity,
+                    labels=gt.labels, instances=gt.instances)
+
+
+def recorded_outputs(path) -> dict[tuple[str, int], RecordedOutputs]:
+    """(source, frame_id) → what the channels published for that frame."""
+    from services.record.reader import open_recording
+
+    out: dict[tuple[str, int], RecordedOutputs] = collections.defaultdict(RecordedOutputs)
+    with open_recording(path) as rec:
+        wanted = [s for s in (*OUTPUT_STREAMS, HEATMAP_STREAM) if s in rec.streams]
+        for msg in rec.messages(wanted) if wanted else ():
+            try:
+                if msg.stream == HEATMAP_STREAM:
+                    hm = decode(msg.payload, m.HeatMap)
+                    out[(hm.header.source, hm.header.frame_id)].obstacle_u8 = np.array(hm.probs[1])
+                else:
+                    st = decode(msg.payload, m.StixelFrame)
+                    out[(st.header.source, st.header.frame_id)].stixels[OUTPUT_STREAMS[msg.stream]] = st
+            except ProtoError as exc:
+                raise ReplayError(f"{path}: a {msg.stream} message does not decode: {exc}") from None
+    return dict(out)
+
+
+def methods_of(outputs: RecordedOutputs, cfg: FusionConfig) -> dict[str, dict]:
+    """The evaluation's methods from recorded messages (AND and OR formed by the fusion's own code)."""
+    uon, fpht = (columns_of(outputs.stixels[k]) if k in outputs.stixels else make_columns(0) for k in ("uon", "fpht"))
+    return {"uon": uon, "fpht": fpht, "fusion-and": core.fuse_and(uon, fpht, cfg),
+            "fusion-or": core.fuse_or(uon, fpht, cfg), "fusion-prob": columns_of(outputs.stixels["fusion"])}
+
+
+def replayed_frames(path) -> Iterator[tuple[m.StereoFrame, LafFrame]]:
+    from services.record.reader import stereo_frames
+
+    for frame in stereo_frames(path):
+        yield frame, laf_frame(frame)

@@ -109,6 +109,43 @@ def _params(cfg: StixelWorldConfig) -> tuple:
             cfg.order_tolerance_px, cfg.sky_below_horizon_cost)
 
 
+def _road_of(d: np.ndarray, camera: CameraModel, cfg: StixelWorldConfig,
+             road: np.ndarray | None) -> tuple[np.ndarray, bool]:
+    """(H,) road disparity per row, given or estimated, and whether it was fitted to ``d``."""
+    fitted = road is None
+    if road is None:
+        road, fitted = estimate_road(d, camera, cfg)
+    road = np.asarray(road, dtype=np.float64)
+    if road.shape != (d.shape[0],):
+        raise ValueError(f"road must be (H,) = ({d.shape[0]},), got shape {road.shape}")
+    return road, fitted
+
+
+def _cells(d: np.ndarray, p: np.ndarray | None, road: np.ndarray, cfg: StixelWorldConfig):
+    """The DP's inputs per cell: disparities, valid counts, road disparities, class probabilities
+    (None without ``p``) and semantic costs (zeros without)."""
+    h = d.shape[0]
+    sw, rs = cfg.stixel_width, cfg.row_step
+    dcells, nvalid = cell_disparity(d, sw, rs, cfg.min_valid_fraction)
+    dcells = np.minimum(dcells, np.float32(cfg.max_disparity_px))
+    ncols, n = dcells.shape
+    top, bottom = cell_rows(np.arange(n), h, rs)
+    road_cells = np.interp(0.5 * (top + bottom), np.arange(h), road)
+    road_cells = np.where(road[bottom] > 0, road_cells, 0.0)
+    if p is None:
+        return dcells, nvalid, road_cells, None, np.zeros((3, ncols, n), np.float32)
+    cell_p = cell_probs(p, sw, rs)
+    sem = -cfg.semantic_weight * np.log(np.clip(cell_p, cfg.semantic_floor, 1.0))
+    return dcells, nvalid, road_cells, cell_p, sem
+
+
+def _segment_sums(per_cell: np.ndarray, band: np.ndarray, k_bottom: np.ndarray, k_top: np.ndarray) -> np.ndarray:
+    """Sums of a (bands, n) per-cell quantity over each segment's cells k_bottom..k_top."""
+    c = np.zeros((per_cell.shape[0], per_cell.shape[1] + 1), np.float64 if per_cell.dtype.kind == "f" else np.int64)
+    np.cumsum(per_cell, axis=1, out=c[:, 1:])
+    return c[band, k_top + 1] - c[band, k_bottom]
+
+
 def segment_columns(disparity: np.ndarray, camera: CameraModel, cfg: StixelWorldConfig | None = None,
                     probs: np.ndarray | None = None, road: np.ndarray | None = None) -> Segmentation:
     """Ground / object / sky segmentation of every stixel band.
@@ -130,44 +167,23 @@ def segment_columns(disparity: np.ndarray, camera: CameraModel, cfg: StixelWorld
     sw, rs = cfg.stixel_width, cfg.row_step
     if h < rs:
         raise ValueError(f"disparity has {h} rows, fewer than row_step {rs}")
-    fitted = road is None
-    if road is None:
-        road, fitted = estimate_road(d, camera, cfg)
-    road = np.asarray(road, dtype=np.float64)
-    if road.shape != (h,):
-        raise ValueError(f"road must be (H,) = ({h},), got shape {road.shape}")
-
-    dcells, nvalid = cell_disparity(d, sw, rs, cfg.min_valid_fraction)
-    dcells = np.minimum(dcells, np.float32(cfg.max_disparity_px))
+    road, fitted = _road_of(d, camera, cfg, road)
+    dcells, nvalid, road_cells, cell_p, sem = _cells(d, p, road, cfg)
     ncols, n = dcells.shape
-    top, bottom = cell_rows(np.arange(n), h, rs)
-    road_cells = np.interp(0.5 * (top + bottom), np.arange(h), road)
-    road_cells = np.where(road[bottom] > 0, road_cells, 0.0)
-    cell_p = None
-    if p is not None:
-        cell_p = cell_probs(p, sw, rs)
-        sem = -cfg.semantic_weight * np.log(np.clip(cell_p, cfg.semantic_floor, 1.0))
-        use_sem = True
-    else:
-        sem = np.zeros((3, ncols, n), np.float32)
-        use_sem = False
     kb, kt, cl, ff, sl, inl, counts = segment_bands(
-        dcells, road_cells, np.ascontiguousarray(sem, dtype=np.float64), use_sem, _params(cfg))
+        dcells, road_cells, np.ascontiguousarray(sem, dtype=np.float64), cell_p is not None, _params(cfg))
 
     band = np.repeat(np.arange(ncols, dtype=np.int32), counts)
     take = np.arange(n)[None, :] < counts[:, None]
     k_bottom, k_top = kb[take], kt[take]
     v_top, _ = cell_rows(k_top, h, rs)
     _, v_bottom = cell_rows(k_bottom, h, rs)
-    c_valid = np.zeros((ncols, n + 1), np.int64)
-    np.cumsum(nvalid, axis=1, out=c_valid[:, 1:])
-    n_valid = c_valid[band, k_top + 1] - c_valid[band, k_bottom]
+    n_valid = _segment_sums(nvalid, band, k_bottom, k_top)
     p_nonfree = None
     if cell_p is not None:
         # every cell of a band has the same pixel count: the mean over cells is the mean over pixels
-        c_nf = np.zeros((ncols, n + 1), np.float64)
-        np.cumsum(cell_p[OBSTACLE] + cell_p[BACKGROUND], axis=1, out=c_nf[:, 1:])
-        p_nonfree = ((c_nf[band, k_top + 1] - c_nf[band, k_bottom]) / (k_top - k_bottom + 1)).astype(np.float32)
+        nonfree = _segment_sums(cell_p[OBSTACLE] + cell_p[BACKGROUND], band, k_bottom, k_top)
+        p_nonfree = (nonfree / (k_top - k_bottom + 1)).astype(np.float32)
     u = band * sw
     return Segmentation(
         band=band, u=u.astype(np.int32), width=np.minimum(sw, w - u).astype(np.int32),

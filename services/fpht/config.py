@@ -10,6 +10,8 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from services.stereo.config import FAR_SPLIT_M
+
 
 class FphtConfig(BaseModel):
     model_config = ConfigDict(extra="forbid")
@@ -65,6 +67,17 @@ class FphtConfig(BaseModel):
     init_valid_fraction: float = Field(0.3, ge=0, le=1,
                                        description="SGM initialises a patch when this share of it is valid; "
                                                    "else the flat-road disparity does")
+    # --- visibility (services/fpht/visibility.py) -------------------------------------------------
+    visibility: bool = Field(True, description="leave out patches whose road the right camera cannot see "
+                                               "(hidden behind a nearer surface to their right)")
+    max_hidden_share: float = Field(0.3, ge=0, le=1, description="patches with more hidden road than this "
+                                                                 "share are untestable")
+    visibility_tol_px: float = Field(1.0, ge=0, le=64, description="disparity margin of the visibility test, px")
+    # --- bands (services/common/bands.py) ---------------------------------------------------------
+    split_m: float = Field(FAR_SPLIT_M, gt=0, le=1000,
+                           description="road distance between the far band (input resolution) and the near "
+                                       "band (the disparity's); a stixel belongs to the band of its foot row. "
+                                       "The stereo config's split_m must be the same")
     # --- clustering into stixels ----------------------------------------------------------------
     cluster_disparity_tol_px: float = Field(1.5, ge=0, le=64,
                                             description="neighbouring obstacle points join when their "
@@ -80,6 +93,11 @@ class FphtConfig(BaseModel):
     fit_tol_rel: float = Field(0.02, ge=0, le=1)
     fit_drop_share: float | None = Field(None, ge=0, le=1,
                                          description="drop a stixel SGM contradicts where SGM is valid on this share")
+    cell_lift: float = Field(0.0, ge=-1, le=1,
+                             description="a point's cell (stride_v rows) is lifted by this many strides above "
+                                         "its patch centre")
+    columns_from_points: bool = Field(False, description="a stixel spans only the columns its point cells "
+                                                         "cover (not the whole stixel_width band)")
     stixel_width_px: int = Field(8, ge=1, le=128, description="column band of one stixel, px")
     min_disparity_px: float = Field(1.0, ge=0, le=512, description="obstacle points nearer the horizon are ignored")
 

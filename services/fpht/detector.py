@@ -8,6 +8,8 @@ stixels. SGM only initialises the search; the decision is a test on image intens
 
 from __future__ import annotations
 
+from dataclasses import dataclass, fields
+
 import cv2
 import numpy as np
 
@@ -17,6 +19,7 @@ from services.common.stixels import make_columns
 from services.fpht.clusters import label_clusters
 from services.fpht.config import FphtConfig
 from services.fpht.hypotheses import Grid, PatchStats, integral_sums, make_grid, patch_statistics, prepare
+from services.fpht.visibility import hidden_share
 from services.stereo.sgm import pair_to_grey, resize_to
 
 
@@ -223,11 +226,17 @@ def stixels_from_points(points: np.ndarray, stats: PatchStats, grid: Grid, camer
     key = lab.astype(np.int64) * (w // cfg.stixel_width_px + 2) + band
     groups, inv = np.unique(key, return_inverse=True)
     n = len(groups)
-    half_v = cfg.stride_v_px / 2.0
+    # a point's cell: stride-sized, lifted by cell_lift strides (the obstacle part of a patch that
+    # straddles an obstacle's foot is its upper part; the road is below)
+    half_v, lift = cfg.stride_v_px / 2.0, cfg.cell_lift * cfg.stride_v_px
     v_top = np.full(n, np.inf)
     v_bot = np.full(n, -np.inf)
-    np.minimum.at(v_top, inv, vc - half_v)
-    np.maximum.at(v_bot, inv, vc + half_v)
+    np.minimum.at(v_top, inv, vc - half_v - lift)
+    np.maximum.at(v_bot, inv, vc + half_v - lift)
+    u_lo = np.full(n, np.inf)
+    u_hi = np.full(n, -np.inf)
+    np.minimum.at(u_lo, inv, uc - cfg.stride_u_px / 2.0)
+    np.maximum.at(u_hi, inv, uc + cfg.stride_u_px / 2.0)
     counts = np.bincount(inv, minlength=n)
     llr = np.bincount(inv, weights=stats.llr[ii, jj], minlength=n) / counts
     alpha = stats.alpha_o[ii, jj]
@@ -239,6 +248,10 @@ def stixels_from_points(points: np.ndarray, stats: PatchStats, grid: Grid, camer
     v_bot_i = np.clip(np.ceil(v_bot) - 1, 0, h - 1).astype(np.int32)
     v_bot_i = np.maximum(v_bot_i, v_top_i)
     width = np.minimum(cfg.stixel_width_px, w - u)
+    if cfg.columns_from_points:  # only the columns the band's point cells cover
+        u1 = np.minimum(u + width, np.ceil(u_hi)).astype(np.int64)
+        u = np.maximum(u, np.floor(u_lo)).astype(np.int64)
+        width = np.maximum(u1 - u, 1)
     if disparity is not None and cfg.fit_to_sgm:
         u, width, v_top_i, v_bot_i, keep = fit_to_disparity(
             u, width, v_top_i, v_bot_i, disp, disparity, cfg.fit_tol_px, cfg.fit_tol_rel, cfg.fit_min_share,
@@ -258,9 +271,49 @@ def stixels_from_points(points: np.ndarray, stats: PatchStats, grid: Grid, camer
     )
 
 
+@dataclass
+class Diagnostics:
+    """Counts of one detection run (one grid, or both bands summed)."""
+
+    patches: int = 0  # grid patches
+    tested: int = 0  # patches both hypotheses were tested on (textured, inside the right image)
+    untestable: int = 0  # tested patches left out: the right camera cannot see their road
+    points: int = 0  # obstacle points
+    stixels: int = 0
+
+    def __add__(self, other: "Diagnostics") -> "Diagnostics":
+        return Diagnostics(*(getattr(self, f.name) + getattr(other, f.name) for f in fields(self)))
+
+    def as_dict(self) -> dict[str, int]:
+        return {f.name: int(getattr(self, f.name)) for f in fields(self)}
+
+
+def detect_grid(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, camera: CameraModel,
+                cfg: FphtConfig) -> tuple[dict[str, np.ndarray], Diagnostics]:
+    """FPHT stixels and counts on one grid: float32 grey images, disparity and camera of one size."""
+    grid, stats = evaluate_patches(left, right, disparity, camera, cfg)
+    if len(grid.v_s) == 0 or len(grid.u_s) == 0:
+        return make_columns(0), Diagnostics()
+    points = obstacle_points(stats, cfg)
+    if cfg.min_sgm_valid_share > 0:
+        # where SGM's left-right check fails the right camera mostly sees something else
+        # (occlusion beside a nearer surface): two bad fits, no decision
+        points &= sgm_valid_share(disparity, grid) >= cfg.min_sgm_valid_share
+    untestable = np.zeros(grid.shape, bool)
+    if cfg.visibility:
+        road_d = np.maximum(road_disparity(np.arange(disparity.shape[0]), camera), 0.0)
+        untestable = stats.valid & (hidden_share(disparity, road_d, grid, cfg.visibility_tol_px)
+                                    > cfg.max_hidden_share)
+        points &= ~untestable
+    cols = stixels_from_points(points, stats, grid, camera, cfg, disparity.shape, disparity)
+    diag = Diagnostics(patches=int(grid.shape[0] * grid.shape[1]), tested=int(stats.valid.sum()),
+                       untestable=int(untestable.sum()), points=int(points.sum()), stixels=len(cols["u"]))
+    return cols, diag
+
+
 def detect(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, camera: CameraModel,
            cfg: FphtConfig | None = None) -> dict[str, np.ndarray]:
-    """FPHT stixels of one stereo pair.
+    """FPHT stixels of one stereo pair on one grid (the disparity's).
 
     Args:
         left, right: input images, (H, W, 3) RGB or (H, W) grey, uint8/uint16, any size (resized
@@ -271,7 +324,7 @@ def detect(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, camera: C
         stixel columns (services.common.stixels) at processing resolution: u, width, v_top,
         v_bottom (inclusive), disparity (px), distance_m, height_m, n_points, llr (mean
         log L_free − log L_obst, negative for obstacles), confidence = p_fpht = 1/(1 + exp(llr)),
-        channels = CHANNEL_FPHT.
+        channels = CHANNEL_FPHT. :func:`services.fpht.bands.detect_bands` runs this per band.
     """
     cfg = cfg or FphtConfig()
     disparity = np.asarray(disparity, dtype=np.float32)
@@ -281,12 +334,4 @@ def detect(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, camera: C
         raise ValueError(f"disparity {disparity.shape} does not match the camera "
                          f"{(camera.height, camera.width)}; pass the camera at processing resolution")
     gl, gr = prepare_images(left, right, disparity.shape)
-    grid, stats = evaluate_patches(gl, gr, disparity, camera, cfg)
-    if len(grid.v_s) == 0 or len(grid.u_s) == 0:
-        return make_columns(0)
-    points = obstacle_points(stats, cfg)
-    if cfg.min_sgm_valid_share > 0:
-        # where SGM's left-right check fails the right camera mostly sees something else
-        # (occlusion beside a nearer surface): two bad fits, no decision
-        points &= sgm_valid_share(disparity, grid) >= cfg.min_sgm_valid_share
-    return stixels_from_points(points, stats, grid, camera, cfg, disparity.shape, disparity)
+    return detect_grid(gl, gr, disparity, camera, cfg)[0]

@@ -6,6 +6,8 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+FAR_SPLIT_M = 18.0  # stereo and FPHT split their bands here (services.common.bands.SPLIT_M is UON's)
+
 SgbmMode = Literal["sgbm_3way", "sgbm", "hh", "hh4"]
 
 
@@ -43,6 +45,21 @@ class StereoConfig(BaseModel):
         32, ge=0, le=4096,
         description="match only rows below (flat-road horizon − margin); rows above stay invalid (0). "
                     "Road obstacles lower than the camera lie below the horizon. None = whole image")
+
+    bands: bool = Field(
+        True,
+        description="when the input is wider than processing_width: the far band (road beyond split_m, "
+                    "services.common.bands) is matched at the input's resolution as well and published as "
+                    "Disparity.far_disparity; the near band at processing_width")
+    split_m: float = Field(
+        FAR_SPLIT_M, gt=0, le=1000,
+        description="road distance where the far band ends, m (services.common.bands). 18 m keeps a 5 cm "
+                    "object at 20 m (6 px tall at 2048 px) at the input's resolution")
+    far_disparity_margin_px: int = Field(
+        0, ge=0, le=256,
+        description="the far band searches disparities up to the road's at its last row plus this, input px "
+                    "(rounded up to a multiple of 16): 32 for the Lost and Found rig at 2048 px; the obstacles the far band "
+                    "owns stand above its split row, nearer than that road")
 
     @model_validator(mode="after")
     def _check(self) -> "StereoConfig":

@@ -7,11 +7,14 @@ pixels with 0 = invalid.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import cv2
 import numpy as np
 
 from proto.messages import CameraModel
-from services.common.geometry import horizon_row
+from services.common.bands import band_layout
+from services.common.geometry import horizon_row, road_disparity
 from services.stereo.config import StereoConfig
 
 _MODES = {
@@ -114,22 +117,114 @@ def first_row(camera: CameraModel, cfg: StereoConfig) -> int:
     return int(np.clip(top, 0, max(camera.height - 2 * cfg.block_size, 0)))
 
 
-def disparity_grey(left: np.ndarray, right: np.ndarray, camera: CameraModel, cfg: StereoConfig,
-                   matcher: cv2.StereoSGBM | None = None) -> np.ndarray:
-    """SGM on an already grey, resized pair: (h, w) uint8 each → (h, w) float32 px, 0 = invalid."""
-    matcher = matcher or make_matcher(cfg)
-    v0 = first_row(camera, cfg)
-    gl, gr = left[v0:], right[v0:]
+def _sgm_rows(left: np.ndarray, right: np.ndarray, v0: int, v1: int, matcher: cv2.StereoSGBM,
+              cfg: StereoConfig) -> np.ndarray:
+    """SGM of rows v0 … v1 − 1 of a grey pair: (v1 − v0, w) float32 px, 0 = invalid."""
+    gl, gr = np.ascontiguousarray(left[v0:v1]), np.ascontiguousarray(right[v0:v1])
     disp = _raw_to_px(matcher.compute(gl, gr))
     if cfg.lr_check:
         # the right image's disparity: match the mirrored pair, then mirror back
         raw_r = matcher.compute(np.ascontiguousarray(gr[:, ::-1]), np.ascontiguousarray(gl[:, ::-1]))
         disp = left_right_check(disp, _raw_to_px(raw_r)[:, ::-1], cfg.lr_max_diff_px)
-    if v0 == 0:
-        return disp
+    return disp
+
+
+def disparity_grey(left: np.ndarray, right: np.ndarray, camera: CameraModel, cfg: StereoConfig,
+                   matcher: cv2.StereoSGBM | None = None, first: int | None = None) -> np.ndarray:
+    """SGM on an already grey, resized pair: (h, w) uint8 each → (h, w) float32 px, 0 = invalid.
+
+    Rows above ``first`` (default :func:`first_row`) stay invalid.
+    """
+    matcher = matcher or make_matcher(cfg)
+    v0 = first_row(camera, cfg) if first is None else int(first)
     out = np.zeros(left.shape, np.float32)
-    out[v0:] = disp
+    out[v0:] = _sgm_rows(left, right, v0, left.shape[0], matcher, cfg)
     return out
+
+
+@dataclass(frozen=True)
+class BandedDisparity:
+    """SGM at processing resolution plus, where the bands apply, the far band at input resolution."""
+
+    disparity: np.ndarray  # (h, w) float32 px at processing resolution, 0 = invalid
+    camera: CameraModel  # at processing resolution
+    far: np.ndarray | None = None  # (rows, W) float32 input px: input rows far_row0 … far_row0 + rows − 1
+    far_row0: int = 0
+
+
+class Matchers:
+    """The StereoSGBM objects of a config: the near band's (or the whole frame's) and one far-band
+    matcher per disparity range, built when a camera first needs it."""
+
+    def __init__(self, cfg: StereoConfig) -> None:
+        self.cfg = cfg
+        self.near = make_matcher(cfg)
+        self._far: dict[int, cv2.StereoSGBM] = {}
+
+    @classmethod
+    def of(cls, cfg: StereoConfig) -> "Matchers":
+        return cls(cfg)
+
+    def far(self, num_disparities: int) -> cv2.StereoSGBM:
+        if num_disparities not in self._far:
+            self._far[num_disparities] = make_matcher(self.cfg.model_copy(update={"num_disparities": num_disparities}))
+        return self._far[num_disparities]
+
+
+def far_num_disparities(camera: CameraModel, far_v1: int, margin_px: int) -> int:
+    """Disparities the far band needs (multiple of 16): the road's at its last row plus a margin.
+
+    Obstacles the far band owns stand on the road above its split row, so their disparity is at
+    most the road's there; nearer things reaching into the band belong to the near band.
+    """
+    need = float(road_disparity(far_v1 - 1, camera)) + margin_px
+    return int(max(16, 16 * np.ceil(need / 16.0)))
+
+
+def uses_bands(camera: CameraModel, cfg: StereoConfig) -> bool:
+    """Whether a pair seen by ``camera`` is matched in two bands (input wider than processing)."""
+    return cfg.bands and camera.width > cfg.processing_width
+
+
+def _far_to_processing(far: np.ndarray, far_row0: int, rows: np.ndarray, width: int, s: float) -> np.ndarray:
+    """Far-band disparities (input px) sampled at processing rows ``rows`` and ``width`` columns."""
+    src_r = np.clip(np.rint((rows + 0.5) / s - 0.5).astype(np.int64) - far_row0, 0, far.shape[0] - 1)
+    src_c = np.clip(np.rint((np.arange(width) + 0.5) / s - 0.5).astype(np.int64), 0, far.shape[1] - 1)
+    return far[src_r][:, src_c] * np.float32(s)
+
+
+def compute_banded(left: np.ndarray, right: np.ndarray, camera: CameraModel, cfg: StereoConfig | None = None,
+                   matchers: Matchers | None = None) -> BandedDisparity:
+    """SGM where it is needed, at the resolution each band needs (services.common.bands).
+
+    The far band (rows from above the horizon to the road at ``split_m``) is matched at the
+    input's resolution over the disparities its road needs (:func:`far_num_disparities`); the
+    near band at ``processing_width`` over ``num_disparities``. The processing-resolution disparity holds the near band's values on its
+    rows and the far band's (sampled down) above them. Inputs no wider than
+    ``processing_width`` (or ``cfg.bands`` off) get one call over the whole frame and no far band.
+    """
+    cfg = cfg or StereoConfig()
+    matchers = matchers or Matchers.of(cfg)
+    if not uses_bands(camera, cfg):
+        return BandedDisparity(*compute_disparity(left, right, camera, cfg, matchers.near))
+    if left.ndim < 2 or left.shape[:2] != (camera.height, camera.width):
+        raise ValueError(f"image size {left.shape[:2]} does not match the camera's "
+                         f"{(camera.height, camera.width)} (height, width)")
+    gl, gr = pair_to_grey(left, right)
+    cam = camera.scaled(cfg.processing_width)
+    s = cam.width / camera.width
+    bands = band_layout(camera, cfg.split_m, near_scale=s)
+    nd = far_num_disparities(camera, bands.far.v1, cfg.far_disparity_margin_px)
+    far = _sgm_rows(gl, gr, bands.far.v0, bands.far.v1, matchers.far(nd), cfg)
+    pl, pr = resize_to(gl, cam.width, cam.height), resize_to(gr, cam.width, cam.height)
+    near_v0 = int(np.floor(bands.near.v0 * s))
+    disp = disparity_grey(pl, pr, cam, cfg, matchers.near, first=near_v0)
+    # above the near band the far band's values, sampled down; the near band keeps its own rows
+    # (the tops of near obstacles there lie outside the far band's disparity range)
+    top = int(np.ceil(bands.far.v0 * s))
+    if near_v0 > top:
+        disp[top:near_v0] = _far_to_processing(far, bands.far.v0, np.arange(top, near_v0), cam.width, s)
+    return BandedDisparity(disp, cam, far, bands.far.v0)
 
 
 def compute_disparity(left: np.ndarray, right: np.ndarray, camera: CameraModel,

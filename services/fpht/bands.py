@@ -1,0 +1,75 @@
+"""FPHT in two bands (services.common.bands): the far band at the input's resolution, the near
+band at the disparity's, stixels of both merged in input pixels.
+
+Each band is an image crop with its own camera (the principal point moved by the crop), so the
+one-grid detector (:func:`services.fpht.detector.detect_grid`) runs unchanged on it: the patch
+grid, the search rows and the SGM initialisation follow the band's resolution. A stixel belongs
+to the band that holds its foot row (``Bands.owner``); the other band's copy is dropped.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from proto.messages import CameraModel
+from services.common.bands import band_layout
+from services.common.stixels import concat, scale_columns, select
+from services.fpht.config import FphtConfig
+from services.fpht.detector import Diagnostics, detect_grid
+from services.stereo.sgm import pair_to_grey, resize_to
+
+
+def crop_camera(camera: CameraModel, v0: int, v1: int) -> CameraModel:
+    """The rig seen through image rows v0 … v1 − 1 (the principal point moves up by v0)."""
+    return dataclasses.replace(camera, v0=camera.v0 - v0, height=v1 - v0)
+
+
+def _shift_rows(cols: dict[str, np.ndarray], dv: int) -> dict[str, np.ndarray]:
+    out = dict(cols)
+    out["v_top"] = (cols["v_top"] + dv).astype(np.int32)
+    out["v_bottom"] = (cols["v_bottom"] + dv).astype(np.int32)
+    return out
+
+
+def detect_bands(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, camera: CameraModel,
+                 far_disparity: np.ndarray, far_row0: int, input_camera: CameraModel,
+                 cfg: FphtConfig | None = None) -> tuple[dict[str, np.ndarray], dict[str, Diagnostics]]:
+    """FPHT stixels of one pair in input pixels, and the counts of each band.
+
+    Args:
+        left, right: the input pair, (H, W[, 3]) uint8/uint16, seen by ``input_camera``.
+        disparity, camera: SGM at processing resolution and the rig at that resolution.
+        far_disparity, far_row0: SGM of input rows far_row0 … at input resolution (the far band).
+    """
+    cfg = cfg or FphtConfig()
+    if left.shape[:2] != (input_camera.height, input_camera.width):
+        raise ValueError(f"image size {left.shape[:2]} does not match the input camera's "
+                         f"{(input_camera.height, input_camera.width)}")
+    far = np.asarray(far_disparity, np.float32)
+    if far.ndim != 2 or far.shape[1] != input_camera.width or far_row0 < 0 \
+            or far_row0 + far.shape[0] > input_camera.height:
+        raise ValueError(f"far_disparity {far.shape} from row {far_row0} does not fit the input "
+                         f"{(input_camera.height, input_camera.width)}")
+    disparity = np.asarray(disparity, np.float32)
+    if disparity.shape != (camera.height, camera.width):
+        raise ValueError(f"disparity {disparity.shape} does not match the camera {(camera.height, camera.width)}")
+    s = camera.width / input_camera.width
+    bands = band_layout(input_camera, cfg.split_m, near_scale=s)
+    gl, gr = pair_to_grey(left, right)
+
+    v1 = far_row0 + far.shape[0]
+    far_cols, far_diag = detect_grid(gl[far_row0:v1].astype(np.float32), gr[far_row0:v1].astype(np.float32),
+                                     far, crop_camera(input_camera, far_row0, v1), cfg)
+    far_cols = _shift_rows(far_cols, far_row0)
+    far_cols = select(far_cols, bands.owner(far_cols["v_bottom"]))
+
+    n0 = int(np.floor(bands.near.v0 * s))
+    pl = resize_to(gl, camera.width, camera.height)[n0:].astype(np.float32)
+    pr = resize_to(gr, camera.width, camera.height)[n0:].astype(np.float32)
+    near_cols, near_diag = detect_grid(pl, pr, disparity[n0:], crop_camera(camera, n0, camera.height), cfg)
+    near_cols = scale_columns(_shift_rows(near_cols, n0), 1.0 / s)
+    near_cols = select(near_cols, ~bands.owner(near_cols["v_bottom"]))
+    far_diag.stixels, near_diag.stixels = len(far_cols["u"]), len(near_cols["u"])
+    return concat(far_cols, near_cols), {"far": far_diag, "near": near_diag}

@@ -1,0 +1,61 @@
+"""Visibility: road the right camera cannot see is not a test of free space against obstacle.
+
+A surface point at column u with disparity d appears in the right image at x = u − d. Seen from
+the right camera, a nearer surface (larger d) shifts further left and covers what lies just left
+of its left edge in the left image. A road pixel (u, v), with the road's disparity d_r(v), is
+hidden when a pixel u' to its right maps onto or past it:
+
+    min_{u' > u} (u' − d(u'))  <  u − d_r(v) − tol,
+
+d(u') being the SGM disparity (invalid pixels never occlude). For a patch only the surfaces to
+the right of the patch itself count as occluders: SGM fattens a nearer surface over the hidden
+strip beside it, so a patch's own SGM values cannot tell hidden road from the surface's edge.
+A patch with a large share of hidden pixels is *untestable*: under H_f its right-image partner
+is another surface, so both planes fit badly and their ratio decides nothing. Low obstacles
+hide almost nothing: road and obstacle meet at the foot, and a point h rows higher is hidden
+over only Δd·h columns (Δd the road slant, ~0.19 px per row for the Lost and Found rig).
+
+Example: a surface at disparity 12 from column 20 on, in front of a road at disparity 4, hides
+the road up to 12 − 4 = 8 columns left of its edge (the tolerance spares the outermost one):
+    >>> d = np.full((8, 40), 4.0, np.float32); d[:, 20:30] = 12.0
+    >>> grid = Grid(v_s=np.array([0]), u_s=np.array([4, 12, 22]), size=8)
+    >>> hidden_share(d, np.full(8, 4.0), grid, tol_px=0.5).round(3).tolist()
+    [[0.0, 0.875, 0.0]]
+
+The patch at 22 … 29 lies on the surface: beyond it is road again, which hides nothing. A patch
+straddling the surface's left edge counts the surface's pixels too (under H_f they would be
+hidden); that only matters for surfaces rising high above the road beside them.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from services.fpht.hypotheses import Grid
+
+
+def nearest_right(disparity: np.ndarray) -> np.ndarray:
+    """(h, w + 1): entry [v, u] = min over u' ≥ u of (u' − d(u')) (inf past the last column)."""
+    d = np.asarray(disparity, np.float32)
+    h, w = d.shape
+    x_right = np.where(d > 0, np.arange(w, dtype=np.float32)[None, :] - d, np.inf)
+    suffix = np.minimum.accumulate(x_right[:, ::-1], axis=1)[:, ::-1]
+    return np.concatenate([suffix, np.full((h, 1), np.inf, np.float32)], axis=1)
+
+
+def hidden_share(disparity: np.ndarray, road_d: np.ndarray, grid: Grid, tol_px: float = 1.0) -> np.ndarray:
+    """(Gi, Gj): share of every patch whose road partner is covered by a surface right of the patch.
+
+    Args:
+        disparity: (h, w) SGM disparity, px, 0 = invalid.
+        road_d: (h,) disparity of the road hypothesis on each row, px.
+        tol_px: margin of the comparison, px (SGM noise).
+    """
+    P = grid.size
+    rows = grid.v_s[:, None] + np.arange(P)[None, :]  # (Gi, P)
+    occ = nearest_right(disparity)[rows][:, :, np.minimum(grid.u_s + P, disparity.shape[1])]  # (Gi, P, Gj)
+    rd = np.asarray(road_d, np.float32)[rows][:, :, None]
+    # pixel u_s + q is hidden where q > occ + tol + rd − u_s; count the q of 0 … P − 1 that are
+    first_hidden = np.floor(occ + tol_px + rd - grid.u_s[None, None, :]) + 1
+    hidden = P - np.clip(np.where(np.isfinite(first_hidden), first_hidden, P), 0, P)
+    return hidden.sum(axis=1) / float(P * P)

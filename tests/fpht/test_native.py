@@ -1,0 +1,79 @@
+"""FPHT at the camera's resolution: the Lost and Found rig at 2048 px focal length, two bands.
+
+A 5 cm box at 20 m is 8 px tall here (6 px of front face): found. A painted rectangle and a cast
+shadow of the same image size, and the strip of road a high curb hides from the right camera,
+are not obstacles.
+"""
+
+import numpy as np
+import pytest
+
+from services.common.bands import band_layout
+from services.eval.metric import ignore_band_px, match_frame
+from services.fpht.config import FphtConfig
+from services.fpht.step import fpht_columns, fpht_step
+from tests.fpht import scenes
+
+pytestmark = pytest.mark.slow
+
+
+def run(name, **cfg):
+    r = scenes.scene_native(name)
+    frame, disp = scenes.native_messages(name)
+    cols, diag = fpht_columns(frame, disp, FphtConfig(**cfg))
+    return r, cols, diag, match_frame(cols, r.labels, r.instances, ignore_band_px(r.camera.fx))
+
+
+def footprint(name):
+    """Pixels where the scene differs from the plain road (the marking / shadow)."""
+    plain = scenes.scene_native("flat").left.astype(np.int16)
+    return np.abs(scenes.scene_native(name).left.astype(np.int16) - plain).max(axis=2) > 6
+
+
+def test_box_of_5_cm_at_20_m_is_found_in_the_far_band():
+    r, cols, _, m = run("box5")
+    (obj,) = r.objects
+    assert obj["height_px"] <= 10  # really a tiny obstacle at this resolution
+    assert m.detected == {obj["instance_id"]}
+    tp = np.flatnonzero(m.tp)
+    assert np.median(cols["distance_m"][tp]) == pytest.approx(obj["gt_distance_m"], rel=0.05)
+    bands = band_layout(r.camera, FphtConfig().split_m)
+    assert bands.owner(cols["v_bottom"][tp]).all()  # found at the input's resolution
+    assert m.n_fp == 0
+
+
+def test_box_is_missed_at_half_resolution():
+    """Why the far band exists: the same frame processed on the half-resolution grid only."""
+    r = scenes.scene_native("box5")
+    frame, disp = scenes.native_messages("box5", bands=False)
+    assert disp.far_disparity is None
+    cols, _ = fpht_columns(frame, disp, FphtConfig())
+    m = match_frame(cols, r.labels, r.instances, ignore_band_px(r.camera.fx))
+    assert m.detected == set()
+
+
+@pytest.mark.parametrize("name", ["mark5", "shadow5"])
+def test_marking_and_shadow_of_the_box_size_are_not_obstacles(name):
+    r, cols, _, m = run(name)
+    area = footprint(name)
+    assert area.sum() > 100  # the marking / shadow is really in the image
+    hits = [i for i in range(len(cols["u"]))
+            if area[cols["v_top"][i]:cols["v_bottom"][i] + 1, cols["u"][i]:cols["u"][i] + cols["width"][i]].any()]
+    assert hits == []
+    assert m.n_fp == 0
+
+
+def test_road_hidden_behind_a_high_curb_is_untestable_not_an_obstacle():
+    _, _, flat, _ = run("flat")
+    r, cols, curb, m = run("curb")
+    # the 25 cm curb hides more road from the right camera than the plain scene's 12 cm one
+    assert curb["far"].untestable + curb["near"].untestable > flat["far"].untestable + flat["near"].untestable
+    assert m.n_fp == 0
+
+
+def test_step_publishes_input_pixels_and_the_nominal_width():
+    frame, disp = scenes.native_messages("box5")
+    out = fpht_step(frame, disp, FphtConfig())
+    assert out.stixel_width == 16  # 8 px at the half-resolution grid
+    assert (out.u >= 0).all() and (out.u + out.width <= frame.camera.width).all()
+    assert (out.v_bottom < frame.camera.height).all()

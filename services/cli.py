@@ -28,6 +28,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "replay": ("services.record.replay_command", "publish a recording back on the bus with its frame ids"),
     "foxglove": ("services.record.foxglove_command", "serve the live bus to the Foxglove app (WebSocket)"),
     "certs": ("services.deploy.certs_command", "make a CA and per-node TLS certificates for a test fleet"),
+    "heatmap": ("services.uon.heatmap_command", "UON p(obstacle) of one left image as float32 .npy (the service's code path)"),
     "import-data": ("services.uon.import_data", "convert a local copy of a road dataset (CamVid) into the training layout"),
 }
 

@@ -2,9 +2,52 @@
 
 from __future__ import annotations
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from proto.streams import CAMERA_RATE_HZ
+
+
+class EgoMask(BaseModel):
+    """The own vehicle in this camera's image (e.g. the hood at the bottom): never an obstacle.
+
+    Either a polygon in fractions of the image size (x right, y down, both 0..1), which fits any
+    resolution of the camera, or a mask image (PNG, non-zero = own vehicle) at the camera's exact size.
+    """
+
+    model_config = ConfigDict(extra="forbid")
+
+    polygon: list[tuple[float, float]] | None = Field(None, description="vertices (x/width, y/height), at least 3")
+    image: str | None = Field(None, description="mask PNG at the camera's size; non-zero pixels are the own vehicle")
+
+    @model_validator(mode="after")
+    def _one(self) -> "EgoMask":
+        if (self.polygon is None) == (self.image is None):
+            raise ValueError("ego_mask needs exactly one of polygon or image")
+        if self.polygon is not None:
+            if len(self.polygon) < 3:
+                raise ValueError(f"ego_mask polygon needs at least 3 vertices, got {len(self.polygon)}")
+            if any(not (0.0 <= x <= 1.0 and 0.0 <= y <= 1.0) for x, y in self.polygon):
+                raise ValueError("ego_mask polygon vertices are fractions of the image size, 0..1")
+        return self
+
+
+def ego_mask_array(mask: EgoMask, width: int, height: int) -> np.ndarray:
+    """(height, width) bool: True on the own vehicle. A mask image must be exactly that size."""
+    import cv2
+
+    if mask.polygon is not None:
+        out = np.zeros((height, width), np.uint8)
+        pts = np.array([[x * width, y * height] for x, y in mask.polygon], np.float64)
+        cv2.fillPoly(out, [np.round(pts * 16).astype(np.int32)], 1, lineType=cv2.LINE_8, shift=4)
+        return out > 0
+    img = cv2.imread(mask.image, cv2.IMREAD_GRAYSCALE)
+    if img is None:
+        raise ValueError(f"ego_mask image {mask.image} cannot be read")
+    if img.shape != (height, width):
+        raise ValueError(f"ego_mask image {mask.image} is {img.shape[1]}x{img.shape[0]}, "
+                         f"the camera's images are {width}x{height}")
+    return img > 0
 
 
 class CameraConfig(BaseModel):
@@ -20,6 +63,8 @@ class CameraConfig(BaseModel):
     synth_height: int = Field(512, ge=32, le=2048)
     synth_workers: int = Field(1, ge=1, le=16, description="render processes filling the cache")
     cache_dir: str = Field("", description="where synthetic frames are cached (default: <state dir>/synth-cache)")
+    ego_mask: EgoMask | None = Field(None, description="the own vehicle in this camera's image (never an obstacle); "
+                                                       "the uon service's ego_mask holds the same for its camera")
 
     @field_validator("source")
     @classmethod

@@ -4,7 +4,12 @@ from __future__ import annotations
 
 import pathlib
 
+from typing import Literal
+
 from pydantic import BaseModel, ConfigDict, Field
+
+from services.camera.config import EgoMask
+from services.common import bands
 
 REPO_ROOT = pathlib.Path(__file__).resolve().parents[2]
 DEFAULT_MODEL = "models/uon.onnx"
@@ -61,6 +66,16 @@ class UonConfig(BaseModel):
                                   description="UON stixels whose mean p(obstacle) is lower are dropped "
                                               "(0 = the paper's argmax-only rule; 0.6 chosen on held-out training "
                                               "frames, models/MODEL_CARD.md)")
+    view: Literal["full", "bands"] = Field("full", description="full: the whole image at input_width; bands: the "
+                                           "far band at the camera's resolution and the near band downsampled "
+                                           "(services/common/bands.py), merged on the input grid")
+    split_m: float = Field(bands.SPLIT_M, gt=0.0, le=200.0, description="road distance where the far band ends (bands view), m")
+    far_scale: float = Field(bands.FAR_SCALE, gt=0.0, le=1.0, description="far band processing scale (bands view)")
+    near_scale: float = Field(bands.NEAR_SCALE, gt=0.0, le=1.0, description="near band processing scale (bands view)")
+    temperature: float = Field(1.0, gt=0.0, le=20.0, description="softmax temperature (calibration on held-out "
+                                                                 "frames, models/MODEL_CARD.md); 1 = the network's own")
+    ego_mask: EgoMask | None = Field(None, description="the own vehicle in the camera's image: no UON stixels there "
+                                                       "(the same value as the camera service's ego_mask)")
     publish_heatmap: bool = Field(True, description="publish uon.heatmap (fusion needs it)")
     disparity_wait_ms: float = Field(150.0, ge=0.0, le=5000.0,
                                      description="how long a frame waits for its disparity before its stixels "

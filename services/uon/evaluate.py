@@ -194,6 +194,9 @@ def main(argv: list[str] | None = None) -> int:
     for name, value in PAPER_STIXELS.items():
         p.add_argument("--" + name.replace("_", "-"), type=type(value), default=value)
     p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--view", choices=("full", "bands"), default="full",
+                   help="full: the image at --input-width; bands: far band at the camera's resolution + near band")
+    p.add_argument("--temperature", type=float, default=1.0, help="softmax temperature (calibration)")
     p.add_argument("--held-out-every", type=int, default=None,
                    help="only every N-th frame (the frames `lostcargo train --val-every N` held out)")
     p.add_argument("--sweep", action="store_true", help="grid of stixel settings (use with --split train "
@@ -208,7 +211,7 @@ def main(argv: list[str] | None = None) -> int:
             print(json.dumps({k: round(v, 3) if isinstance(v, float) else v for k, v in row.items()}))
         return 0
     res = evaluate(a.model, a.data, a.split, a.limit, a.input_width, a.threads, held_out_every=a.held_out_every,
-                   **{name: getattr(a, name) for name in PAPER_STIXELS})
+                   view=a.view, temperature=a.temperature, **{name: getattr(a, name) for name in PAPER_STIXELS})
     res["wall_s"] = round(time.time() - t0, 1)
     json.dump(res, sys.stdout, indent=1)
     print()

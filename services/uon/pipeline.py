@@ -1,8 +1,11 @@
 """The UON channel on one frame, apart from any transport (used by the node and offline tools).
 
-heat map = network probabilities at the processing size (``input_width``); stixels are computed on
-that grid from the argmax and the disparity brought to the same grid, then scaled to the input
-image's pixels (DESIGN §3: everything published is in input pixels).
+heat map = network probabilities, either of the whole image at ``input_width`` (``view`` "full") or
+of the camera's bands (``view`` "bands": the far band at the camera's own resolution, the near band
+downsampled, merged on the input grid); stixels are computed on the heat map's grid from the
+argmax and the disparity brought to the same grid, with the own vehicle's pixels (ego mask) made
+background, then scaled to the input image's pixels (DESIGN §3: everything published is in input
+pixels).
 """
 
 from __future__ import annotations
@@ -14,9 +17,13 @@ import cv2
 import numpy as np
 
 from proto.messages import CameraModel
+from services.camera.config import ego_mask_array
+from services.common.bands import band_layout
 from services.common.stixels import scale_columns
 from services.uon.config import UonConfig
-from services.uon.inference import UonModel
+from services.uon.data import to_rgb8
+from services.uon.inference import UonModel, probs_at
+from services.uon.labels import BACKGROUND
 from services.uon.stixels import argmax3, uon_stixels
 
 
@@ -46,9 +53,66 @@ def disparity_on_grid(disparity: np.ndarray, shape: tuple[int, int]) -> np.ndarr
 
 
 def heatmap_probs(model: UonModel, left: np.ndarray, camera: CameraModel, cfg: UonConfig) -> np.ndarray:
-    """UON's (3, h, w) float32 probabilities of one left image (``camera`` is its rig) at the
-    processing size ``cfg.input_width``."""
-    return model.predict(left, cfg.input_width)
+    """UON's (3, h, w) float32 probabilities of one left image (``camera`` is its rig).
+
+    ``cfg.view`` "full": the whole image at ``cfg.input_width`` (the grid is that size).
+    ``cfg.view`` "bands": the far band at the camera's own resolution and the near band downsampled
+    (:func:`services.common.bands.band_layout`), merged on the input image's grid
+    (:func:`banded_probs`). Either way the temperature ``cfg.temperature`` calibrates the softmax.
+    """
+    if cfg.view == "bands":
+        probs = banded_probs(model, left, camera, cfg)
+    else:
+        probs = model.predict(left, cfg.input_width)
+    return calibrate(probs, cfg.temperature)
+
+
+def calibrate(probs: np.ndarray, temperature: float) -> np.ndarray:
+    """Temperature-scaled softmax from softmax probabilities: softmax(log p / T) (T = 1: unchanged)."""
+    if temperature == 1.0:
+        return probs
+    logits = np.log(np.maximum(probs, 1e-7)) / np.float32(temperature)
+    logits -= logits.max(axis=0, keepdims=True)
+    e = np.exp(logits)
+    return (e / e.sum(axis=0, keepdims=True)).astype(np.float32)
+
+
+def _band_probs(model: UonModel, left: np.ndarray, v0: int, v1: int, scale: float) -> np.ndarray:
+    """Network probabilities of rows [v0, v1) of ``left`` processed at ``scale``, on the input grid."""
+    rows = left[v0:v1]
+    h, w = rows.shape[:2]
+    ph, pw = max(16, int(round(h * scale))), max(16, int(round(w * scale)))
+    if (ph, pw) != (h, w):
+        rows = cv2.resize(rows, (pw, ph), interpolation=cv2.INTER_AREA)
+    probs = model.run(rows.transpose(2, 0, 1)[None].astype(np.float32))[0]
+    return probs_at(probs, (h, w))
+
+
+def banded_probs(model: UonModel, left: np.ndarray, camera: CameraModel, cfg: UonConfig) -> np.ndarray:
+    """Far band at ``cfg.far_scale``, near band at ``cfg.near_scale``, merged on the input grid.
+
+    Rows above the far band (more than the margin above the horizon: nothing on the road is seen
+    there) are background. Where the bands overlap, the far band's rows above the split row are
+    the far band's (its obstacles are small), the rest fade linearly into the near band over the
+    overlap below the split row (an obstacle straddling the split sees both).
+    """
+    img = to_rgb8(left)
+    H, W = img.shape[:2]
+    if (camera.width, camera.height) != (W, H):
+        raise ValueError(f"camera is for {camera.width}x{camera.height}, image is {W}x{H}")
+    b = band_layout(camera, cfg.split_m, far_scale=cfg.far_scale, near_scale=cfg.near_scale)
+    out = np.zeros((3, H, W), np.float32)
+    out[BACKGROUND] = 1.0
+    near = _band_probs(model, img, b.near.v0, b.near.v1, b.near.scale)
+    out[:, b.near.v0:] = near
+    far = _band_probs(model, img, b.far.v0, b.far.v1, b.far.scale)
+    rows = np.arange(b.far.v0, b.far.v1)
+    # weight of the far band: 1 above the split, fading to 0 at the far band's end
+    wf = np.clip((b.far.v1 - rows) / max(1, b.far.v1 - b.split_row), 0, 1).astype(np.float32)
+    wf[rows < b.near.v0] = 1.0
+    seg = out[:, b.far.v0:b.far.v1]
+    out[:, b.far.v0:b.far.v1] = far * wf[None, :, None] + seg * (1 - wf[None, :, None])
+    return out
 
 
 def stixels_from_probs(probs: np.ndarray, camera: CameraModel, cfg: UonConfig,
@@ -66,11 +130,47 @@ def stixels_from_probs(probs: np.ndarray, camera: CameraModel, cfg: UonConfig,
     h, w = probs.shape[1:]
     cam_p = camera.scaled(w)
     disp = disparity_on_grid(disparity, (h, w)) if disparity is not None else None
-    argmax = argmax3(probs)
-    cols = uon_stixels(argmax, disp, cam_p, cfg.stixel_width, probs,
-                       obstacle_fraction=cfg.obstacle_fraction, min_rows=cfg.min_rows,
-                       min_confidence=cfg.min_confidence)
+    probs = without_ego(probs, ego_mask_for(cfg, camera))
+    cols = stixels_on_grid(probs, disp, cam_p, cfg)
     return scale_columns(cols, camera.width / w), cam_p
+
+
+def stixels_on_grid(probs: np.ndarray, disparity: np.ndarray | None, camera: CameraModel,
+                    cfg: UonConfig) -> dict[str, np.ndarray]:
+    """UON stixels on the grid of ``probs``, every setting from ``cfg``.
+
+    ``cfg.stixel_width`` and ``cfg.min_rows`` are given at ``cfg.input_width``; they are carried to
+    this grid's width (a banded heat map on a 2048 px grid gets 8 px stixels for the default 4).
+    ``camera`` is the rig at this grid. Output stays in this grid's pixels.
+    """
+    s = probs.shape[2] / cfg.input_width
+    return uon_stixels(argmax3(probs), disparity, camera, grid_stixel_width(cfg, probs.shape[2]), probs,
+                       obstacle_fraction=cfg.obstacle_fraction, min_rows=max(1, int(round(cfg.min_rows * s))),
+                       min_confidence=cfg.min_confidence)
+
+
+def grid_stixel_width(cfg: UonConfig, grid_width: int) -> int:
+    """UON stixel width (px) on a heat-map grid ``grid_width`` wide (``cfg.stixel_width`` is at input_width)."""
+    return max(1, int(round(cfg.stixel_width * grid_width / cfg.input_width)))
+
+
+def ego_mask_for(cfg: UonConfig, camera: CameraModel) -> np.ndarray | None:
+    """The own vehicle's pixels (bool (H, W) at the camera's size) or None when none is configured."""
+    if cfg.ego_mask is None:
+        return None
+    return ego_mask_array(cfg.ego_mask, camera.width, camera.height)
+
+
+def without_ego(probs: np.ndarray, mask: np.ndarray | None) -> np.ndarray:
+    """Probabilities with the own vehicle's pixels made background (its hood is never an obstacle)."""
+    if mask is None:
+        return probs
+    h, w = probs.shape[1:]
+    m = mask if mask.shape == (h, w) else cv2.resize(mask.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
+    out = probs.copy()
+    out[:, m] = 0.0
+    out[BACKGROUND, m] = 1.0
+    return out
 
 
 def run_uon(model: UonModel, left: np.ndarray, camera: CameraModel, cfg: UonConfig,

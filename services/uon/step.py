@@ -17,7 +17,7 @@ import numpy as np
 from proto import messages as m
 from services.uon.config import UonConfig, resolve_model_path
 from services.uon.inference import UonModel, load_checked, quantise
-from services.uon.pipeline import heatmap_probs, stixels_from_probs
+from services.uon.pipeline import grid_stixel_width, heatmap_probs, stixels_from_probs
 
 
 @dataclasses.dataclass
@@ -60,5 +60,6 @@ class UonStep:
         sx = camera.width / heat.probs.shape[2]
         missing = [] if disp is not None else ["stereo.disparity"]
         ms = heat.message.compute_ms + (time.perf_counter() - t0) * 1e3
-        return m.StixelFrame.from_columns(heat.header, "uon", max(1, int(round(self.cfg.stixel_width * sx))), cols,
+        width = grid_stixel_width(self.cfg, heat.probs.shape[2])
+        return m.StixelFrame.from_columns(heat.header, "uon", max(1, int(round(width * sx))), cols,
                                           method="uon", degraded=bool(missing), missing=missing, compute_ms=ms)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import importlib
-import importlib.util
 from dataclasses import dataclass
 
 
@@ -36,7 +35,3 @@ def load_node(name: str):
     return getattr(importlib.import_module(module), cls)
 
 
-def available() -> list[str]:
-    """Services whose node module exists in this build."""
-    return [name for name, spec in PROCESSES.items()
-            if importlib.util.find_spec(spec.target.partition(":")[0]) is not None]

@@ -6,11 +6,6 @@ is built.
 from __future__ import annotations
 
 import functools
-import importlib.util
-import logging
-
-
-log = logging.getLogger(__name__)
 
 
 def build_steps(model_path: str | None, *, stereo_cfg=None, uon_cfg=None, fpht_cfg=None,
@@ -41,12 +36,7 @@ def build_steps(model_path: str | None, *, stereo_cfg=None, uon_cfg=None, fpht_c
 
 
 def _baselines() -> dict:
-    """The Stixel baselines (``stixels``, ``semantic-stixels``) where this build has them."""
-    if importlib.util.find_spec("services.stixels.detector") is None:
-        return {}
-    try:
-        from services.stixels.detector import baseline_methods  # type: ignore[attr-defined]
-    except ImportError as exc:
-        log.warning("stixel baselines not usable: %s", exc)
-        return {}
+    """The Stixel baselines (``stixels``, ``semantic-stixels``)."""
+    from services.stixels.detector import baseline_methods
+
     return baseline_methods()

@@ -6,6 +6,7 @@ import argparse
 import logging
 import os
 
+from proto.streams import GATEWAY_HTTP
 from services.common.bus import add_bus_arguments, options_from_args
 
 log = logging.getLogger("lostcargo.gateway")
@@ -20,7 +21,7 @@ def parse_http(value: str) -> tuple[str, int]:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--http", type=parse_http, default=None, metavar="HOST:PORT",
-                        help="address to serve on (default 127.0.0.1:8080, or LOSTCARGO_HTTP_HOST/PORT)")
+                        help=f"address to serve on (default {GATEWAY_HTTP}, or LOSTCARGO_HTTP_HOST/PORT)")
     parser.add_argument("--state-dir", default=None, help="config store and token file (default ~/.local/state/lostcargo)")
     parser.add_argument("--require", action="append", default=None, metavar="SERVICE",
                         help="service /readyz waits for, repeatable (default: every required one of this build)")

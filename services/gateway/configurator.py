@@ -122,12 +122,9 @@ class ConfigManager:
         if target is None:
             raise UnknownService(f"unknown service {service!r}; configurable: {', '.join(self._targets)}")
         module, _, cls = target.partition(":")
-        try:
-            import importlib
+        import importlib
 
-            node = getattr(importlib.import_module(module), cls)
-        except (ModuleNotFoundError, AttributeError) as exc:
-            raise UnknownService(f"service {service!r} is not in this build ({exc})") from None
+        node = getattr(importlib.import_module(module), cls)  # every registered node exists: a failure is a bug
         with self._guard:
             self._models[service] = node.config_model
         return node.config_model

@@ -13,6 +13,7 @@ from pathlib import Path
 from pydantic import Field, SecretStr, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from proto.streams import GATEWAY_HOST, GATEWAY_PORT
 from services.common.paths import REPO_ROOT, state_dir
 
 
@@ -25,8 +26,8 @@ class GatewaySettings(BaseSettings):
     # hide_input_in_errors: a refused value (the token above all) never reaches an error message
     model_config = SettingsConfigDict(env_prefix="LOSTCARGO_", extra="ignore", hide_input_in_errors=True)
 
-    http_host: str = Field("127.0.0.1", description="address the HTTP server binds to")
-    http_port: int = Field(8080, ge=0, le=65535, description="HTTP port (0 = any free one)")
+    http_host: str = Field(GATEWAY_HOST, description="address the HTTP server binds to")
+    http_port: int = Field(GATEWAY_PORT, ge=0, le=65535, description="HTTP port (0 = any free one)")
     allow_remote: bool = Field(False, description="permit binding to a non-loopback address")
     api_token: SecretStr | None = Field(None, description="bearer token for writes; generated into the state dir if unset")
     state_dir: Path = Field(default_factory=default_state_dir, description="SQLite config store and token file live here")

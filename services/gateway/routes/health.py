@@ -16,8 +16,7 @@ router = APIRouter(tags=["health"])
 def required_services(configured: list[str] | None) -> list[str]:
     if configured is not None:
         return list(configured)
-    built = set(registry.available())
-    return [name for name, spec in registry.PROCESSES.items() if spec.required and name in built]
+    return [name for name, spec in registry.PROCESSES.items() if spec.required]
 
 
 @router.get("/livez", summary="the gateway process is serving")

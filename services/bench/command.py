@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import inspect
 import json
 import os
 import platform
@@ -29,9 +30,18 @@ SECTIONS: dict[str, str] = {
 }
 
 
+# flags handed to every section whose function takes a parameter of that name
+SECTION_OPTIONS = ("width", "height", "source", "window_s", "repeats")
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("sections", nargs="*", metavar="SECTION", help=f"any of {', '.join(SECTIONS)} (default all)")
     parser.add_argument("--out", default=None, help="also write the JSON to this file")
+    parser.add_argument("--width", type=int, default=None, help="input width, px (sections that take one, e.g. pipeline)")
+    parser.add_argument("--height", type=int, default=None, help="input height, px (default width/2 where it applies)")
+    parser.add_argument("--source", default=None, help="camera source of the pipeline section: synth or laf:DIR[:split]")
+    parser.add_argument("--window-s", type=float, default=None, help="measurement window, s (pipeline, gateway)")
+    parser.add_argument("--repeats", type=int, default=None, help="repetitions (sections that take them)")
 
 
 def machine() -> dict:
@@ -51,11 +61,20 @@ def machine() -> dict:
     return info
 
 
-def run_section(name: str) -> dict:
+def section_kwargs(fn, options: dict) -> dict:
+    """The given options (None = not given) that ``fn`` takes as parameters."""
+    params = inspect.signature(fn).parameters
+    kw = {k: v for k, v in options.items() if v is not None and k in params}
+    if "width" in kw and "height" in params and "height" not in kw:
+        kw["height"] = kw["width"] // 2  # the rig's aspect ratio
+    return kw
+
+
+def run_section(name: str, options: dict | None = None) -> dict:
     module, _, func = SECTIONS[name].partition(":")
     fn = getattr(importlib.import_module(module), func)
     t0 = time.perf_counter()
-    result = fn()
+    result = fn(**section_kwargs(fn, options or {}))
     result["section_wall_s"] = round(time.perf_counter() - t0, 2)
     return result
 
@@ -68,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
     doc: dict = {}
     for name in args.sections or list(SECTIONS):
         print(f"bench: {name} ...", file=sys.stderr, flush=True)
-        doc[name] = run_section(name)
+        doc[name] = run_section(name, {k: getattr(args, k) for k in SECTION_OPTIONS})
     doc["machine"] = machine()
     text = json.dumps(doc, indent=2)
     print(text)

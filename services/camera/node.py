@@ -70,7 +70,8 @@ class CameraNode(Service):
         return stereo_message(frame, self.frame_id, time.time_ns(), self.config.ground_truth)
 
     def status_extra(self) -> dict:
-        return {"cached_frames": self.source.available() if hasattr(self, "source") else 0,
+        source = getattr(self, "source", None)
+        return {"cached_frames": source.available() if source else 0, "source_done": bool(source and source.done),
                 "next_frame_id": getattr(self, "frame_id", 0)}
 
     def _close_source(self) -> None:

@@ -81,7 +81,9 @@ class StatusPublisher:
             state=state, stamp_ns=time.time_ns(), started_ns=self.started_ns, frames_in=int(frames_in),
             frames_out=int(frames_out), frames_dropped=int(frames_dropped), errors=dict(errors or {}),
             latency_p50_ms=percentile(lat, 50), latency_p95_ms=percentile(lat, 95), fps=float(fps),
-            config_revision=int(config_revision), extra=dict(extra or {}))
+            config_revision=int(config_revision),
+            # the process's own CPU time (every thread): benches turn it into CPU ms per frame
+            extra={"cpu_s": round(time.process_time(), 4), **dict(extra or {})})
 
     def publish(self, status: m.Status) -> None:
         if self._pub is None:

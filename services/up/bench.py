@@ -41,35 +41,81 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+DATA_STREAMS = [name for name, st in streams.STREAMS.items() if st.message is not None and st.producer != "*"
+                and name != "config"]
+
+
 class _Listener:
+    """What the bench hears on the bus: camera frames, fused frames, every data stream's bytes, the
+    processes' own status messages and the drop records (arrival times on the monotonic clock)."""
+
     def __init__(self, hub: str, vehicle: str = streams.DEFAULT_VEHICLE):
         self.session = open_session(BusOptions(connect=[hub], vehicle=vehicle))
         self.lock = threading.Lock()
         self.camera: list[tuple[float, int, tuple[int, int]]] = []
         self.fused: list[tuple[float, int, int, bool, list[str]]] = []  # (at, frame_id, latency_ns, degraded, missing)
-        self.subs = [
-            self.session.declare_subscriber(streams.key(vehicle, "camera.stereo"), self._on_camera),
-            self.session.declare_subscriber(streams.key(vehicle, "fusion.stixels"), self._on_fused),
-        ]
+        self.bytes: list[tuple[float, str, int]] = []  # (at, stream, payload bytes)
+        self.status: list[tuple[float, m.Status]] = []
+        self.dropped: list[tuple[float, str, str]] = []  # (at, stage, reason)
+        self.subs = [self.session.declare_subscriber(streams.key(vehicle, n), self._on_data(n)) for n in DATA_STREAMS]
+        self.subs += [self.session.declare_subscriber(streams.pattern(vehicle, "status"), self._on_status),
+                      self.session.declare_subscriber(streams.pattern(vehicle, "dropped"), self._on_dropped)]
 
-    def _on_camera(self, sample) -> None:
+    def _on_data(self, name: str):
+        def callback(sample) -> None:
+            payload = sample.payload.to_bytes()
+            at = time.monotonic()
+            with self.lock:
+                self.bytes.append((at, name, len(payload)))
+            if name == "camera.stereo":
+                self._on_camera(payload, at)
+            elif name == "fusion.stixels":
+                self._on_fused(payload, at)
+        return callback
+
+    def _on_camera(self, payload: bytes, at: float) -> None:
         try:
-            obj = decode_obj(sample.payload.to_bytes())
+            obj = decode_obj(payload)
             shape = tuple(obj["left"].shape[:2])
             fid = int(obj["header"]["frame_id"])
         except (ProtoError, KeyError, TypeError, AttributeError):
             return
         with self.lock:
-            self.camera.append((time.monotonic(), fid, shape))
+            self.camera.append((at, fid, shape))
 
-    def _on_fused(self, sample) -> None:
+    def _on_fused(self, payload: bytes, at: float) -> None:
         now = time.time_ns()
         try:
-            f = decode(sample.payload.to_bytes(), m.StixelFrame)
+            f = decode(payload, m.StixelFrame)
         except ProtoError:
             return
         with self.lock:
-            self.fused.append((time.monotonic(), f.header.frame_id, now - f.header.stamp_ns, f.degraded, f.missing))
+            self.fused.append((at, f.header.frame_id, now - f.header.stamp_ns, f.degraded, f.missing))
+
+    def _on_status(self, sample) -> None:
+        try:
+            st = decode(sample.payload.to_bytes(), m.Status)
+        except ProtoError:
+            return
+        with self.lock:
+            self.status.append((time.monotonic(), st))
+
+    def _on_dropped(self, sample) -> None:
+        try:
+            d = decode(sample.payload.to_bytes(), m.FrameDropped)
+        except ProtoError:
+            return
+        with self.lock:
+            self.dropped.append((time.monotonic(), d.stage, d.reason))
+
+    def camera_cache(self) -> tuple[int, bool] | None:
+        """(frames cached, rendering finished) from the camera's newest status, None before one came."""
+        with self.lock:
+            cams = [st for _, st in self.status if st.service == "camera"]
+        if not cams:
+            return None
+        extra = cams[-1].extra
+        return int(extra.get("cached_frames", 0)), bool(extra.get("source_done", False))
 
     def close(self) -> None:
         for s in self.subs:
@@ -83,12 +129,13 @@ def _get_json(url: str) -> dict:
 
 
 def _up_command(hub: str, http: str, work: Path, width: int, height: int, rate_hz: float,
-                sets: tuple[str, ...]) -> list[str]:
+                sets: tuple[str, ...], source: str = "synth") -> list[str]:
     # the rendered scenes are kept where `lostcargo up` keeps them, so a second run starts at once
     cache = state_dir() / "synth-cache"
     cmd = [sys.executable, "-m", "services.cli", "--log-level", "WARNING", "up", "--hub", hub, "--http", http,
-           "--state-dir", str(work), "--set", f"camera.synth_width={width}", "--set", f"camera.synth_height={height}",
-           "--set", f"camera.rate_hz={rate_hz}", "--set", f"camera.cache_dir={cache}"]
+           "--state-dir", str(work), "--source", source, "--set", f"camera.synth_width={width}",
+           "--set", f"camera.synth_height={height}", "--set", f"camera.rate_hz={rate_hz}",
+           "--set", f"camera.cache_dir={cache}"]
     for item in sets:
         cmd += ["--set", item]
     return cmd
@@ -117,6 +164,25 @@ def _first_fused(proc: subprocess.Popen, hub: str, log_path: Path, timeout_s: fl
         time.sleep(0.5)
 
 
+def _cache_filled(proc: subprocess.Popen, listener: _Listener, timeout_s: float) -> int:
+    """Wait until the camera's source has every frame ready (the synthetic renderer finished), so
+    the windows measure the system, not the renderer; returns the frames cached."""
+    deadline = time.monotonic() + timeout_s
+    with tqdm(desc="camera cache", unit="frame") as bar:
+        while True:
+            state = listener.camera_cache()
+            if state is not None:
+                bar.n = state[0]
+                bar.refresh()
+                if state[1]:
+                    return state[0]
+            if proc.poll() is not None:
+                raise RuntimeError(f"lostcargo up exited with {proc.returncode} while the camera cache filled")
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"the camera cache was not filled within {timeout_s} s")
+            time.sleep(0.5)
+
+
 def _windows(window_s: float, repeats: int) -> list[tuple[float, float]]:
     """``repeats`` measurement windows of ``window_s`` seconds, as (start, end) monotonic times."""
     windows = []
@@ -134,6 +200,41 @@ def _stop(proc: subprocess.Popen) -> None:
     except subprocess.TimeoutExpired:
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()
+
+
+def _newest_before(status: list, t: float) -> dict[str, m.Status]:
+    """service → its newest status message that arrived before ``t`` (one instance per service)."""
+    out: dict[str, m.Status] = {}
+    for at, st in status:
+        if at <= t:
+            out[st.service] = st
+    return out
+
+
+def stage_table(status: list, bytes_seen: list, dropped: list, camera: list, t0: float, t1: float) -> dict:
+    """Per process, over [t0, t1): CPU ms per camera frame (from each process's own CPU counter in
+    its status), queue drops and drop records; per stream, bus bytes per camera frame."""
+    first, last = _newest_before(status, t0), _newest_before(status, t1)
+    frames = max(sum(1 for c in camera if t0 <= c[0] < t1), 1)
+    stages = {}
+    for name, end in sorted(last.items()):
+        start = first.get(name)
+        if start is None or start.pid != end.pid or "cpu_s" not in end.extra or "cpu_s" not in start.extra:
+            continue  # restarted inside the span, or a process that does not report its CPU
+        span_s = max((end.stamp_ns - start.stamp_ns) / 1e9, 1e-9)
+        cpu_s = end.extra["cpu_s"] - start.extra["cpu_s"]
+        stages[name] = {"cpu_ms_per_frame": round(1e3 * cpu_s / frames, 1),
+                        "cpu_share_of_one_core": round(cpu_s / span_s, 3),
+                        "frames_dropped": end.frames_dropped - start.frames_dropped}
+    per_stream = collections.Counter()
+    for at, name, n in bytes_seen:
+        if t0 <= at < t1:
+            per_stream[name] += n
+    reasons = collections.Counter(f"{stage}: {reason}" for at, stage, reason in dropped if t0 <= at < t1)
+    return {"stages": stages,
+            "stage_cpu_ms_per_frame_sum": round(sum(v["cpu_ms_per_frame"] for v in stages.values()), 1),
+            "bus_kb_per_frame": {k: round(v / frames / 1e3, 1) for k, v in sorted(per_stream.items())},
+            "drop_reasons": dict(reasons.most_common(12))}
 
 
 def summarise(fused: list, camera: list, windows: list[tuple[float, float]], status: dict, rate_hz: float,
@@ -163,6 +264,7 @@ def summarise(fused: list, camera: list, windows: list[tuple[float, float]], sta
         "repetitions": len(windows),
         "camera_to_fusion_p50_ms": round(float(np.percentile(lat_a, 50)), 1) if lat_a.size else None,
         "camera_to_fusion_p95_ms": round(float(np.percentile(lat_a, 95)), 1) if lat_a.size else None,
+        "camera_to_fusion_p99_ms": round(float(np.percentile(lat_a, 99)), 1) if lat_a.size else None,
         "fused_frames_measured": int(lat_a.size),
         "degraded_fraction": round(degraded / lat_a.size, 3) if lat_a.size else None,
         "missing_inputs_count": dict(missing),
@@ -174,25 +276,28 @@ def summarise(fused: list, camera: list, windows: list[tuple[float, float]], sta
 
 
 def bench_pipeline(window_s: float = 10.0, repeats: int = 3, warmup_s: float = 5.0, width: int = 1024,
-                   height: int = 512, rate_hz: float = 10.0, start_timeout_s: float = 600.0,
-                   sets: tuple[str, ...] = ()) -> dict:
-    """Sustained fused fps and camera-to-fusion latency of the running system, synthetic source.
+                   height: int = 512, rate_hz: float = 10.0, start_timeout_s: float = 900.0,
+                   sets: tuple[str, ...] = (), source: str = "synth") -> dict:
+    """Sustained fused fps, camera-to-fusion latency and the stages' CPU of the running system.
 
-    ``sets`` are more ``SERVICE.FIELD=JSON`` overrides for `lostcargo up` (e.g. another model file).
+    ``source`` is the camera's (``synth`` renders ``width``×``height`` scenes into a cache first,
+    ``laf:DIR`` replays a folder); ``sets`` are more ``SERVICE.FIELD=JSON`` overrides for
+    `lostcargo up` (e.g. another model file).
     """
     hub = f"tcp/127.0.0.1:{_free_port()}"
     http = f"127.0.0.1:{_free_port()}"
     work = Path(tempfile.mkdtemp(prefix="lostcargo-bench-"))
     log = open(work / "up.log", "wb")
-    proc = subprocess.Popen(_up_command(hub, http, work, width, height, rate_hz, sets), stdout=log,
+    proc = subprocess.Popen(_up_command(hub, http, work, width, height, rate_hz, sets, source), stdout=log,
                             stderr=subprocess.STDOUT, start_new_session=True,
                             env={**os.environ, "LOSTCARGO_API_TOKEN": "bench-" + "0" * 20})
     listener = None
     try:
         listener = _first_fused(proc, hub, work / "up.log", start_timeout_s)
+        cached = _cache_filled(proc, listener, start_timeout_s)
         time.sleep(warmup_s)
         windows = _windows(window_s, repeats)
-        time.sleep(1.0)
+        time.sleep(1.5)  # the windows' last frames finish and one more status round arrives
         status = _get_json(f"http://{http}/status")
     finally:
         if listener is not None:
@@ -202,9 +307,15 @@ def bench_pipeline(window_s: float = 10.0, repeats: int = 3, warmup_s: float = 5
 
     shutil.rmtree(work, ignore_errors=True)  # kept only when the run failed, for its log
     with listener.lock:
-        fused = list(listener.fused)
-        camera = list(listener.camera)
-    return {**summarise(fused, camera, windows, status, rate_hz, window_s), "target_fused_fps": 8.0}
+        fused, camera = list(listener.fused), list(listener.camera)
+        table = stage_table(list(listener.status), list(listener.bytes), list(listener.dropped), camera,
+                            windows[0][0], windows[-1][1])
+    out = summarise(fused, camera, windows, status, rate_hz, window_s)
+    cores = os.cpu_count() or 1
+    total = table["stage_cpu_ms_per_frame_sum"]
+    return {**out, "source": source, "camera_frames_cached": cached, **table,
+            "cpu_bound_fps": round(1e3 * cores / total, 2) if total else None, "cores": cores,
+            "load_avg_1m": round(os.getloadavg()[0], 2), "target_fused_fps": 15.0 if width >= 2048 else 22.0}
 
 
 if __name__ == "__main__":

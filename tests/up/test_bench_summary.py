@@ -37,3 +37,31 @@ def test_a_run_without_fused_frames_has_no_latency():
     s = summarise([], [], WINDOWS, {}, rate_hz=10.0, window_s=2.0)
     assert s["fused_fps_median"] == 0.0 and s["camera_to_fusion_p50_ms"] is None
     assert s["degraded_fraction"] is None and s["image_px"] is None
+
+
+def status(service, stamp_s, cpu_s, dropped=0, pid=7, **extra):
+    from proto import messages as m
+
+    return m.Status(service=service, instance="i", host="h", pid=pid, version="v", state="running",
+                    stamp_ns=int(stamp_s * 1e9), started_ns=0, frames_in=0, frames_out=0, frames_dropped=dropped,
+                    errors={}, latency_p50_ms=0.0, latency_p95_ms=0.0, fps=0.0, config_revision=0,
+                    extra={"cpu_s": cpu_s, **extra})
+
+
+def test_stage_table_turns_each_process_cpu_counter_into_ms_per_camera_frame():
+    from services.up.bench import stage_table
+
+    seen = [(9.9, status("stereo", 9.9, 1.0)), (10.9, status("stereo", 10.9, 1.5)),
+            (13.9, status("stereo", 13.9, 2.2, dropped=3)),
+            (9.8, status("uon", 9.8, 5.0)), (13.8, status("uon", 13.8, 6.0)),
+            (9.7, status("fpht", 9.7, 0.0, pid=1)), (13.7, status("fpht", 13.7, 9.0, pid=2))]  # restarted
+    camera = [(10.0 + 0.4 * k, k, (512, 1024)) for k in range(10)]  # 10 frames in [10, 14)
+    sizes = [(10.0 + 0.4 * k, "camera.stereo", 3_000_000) for k in range(10)] + [(9.0, "camera.stereo", 1)]
+    drops = [(11.0, "uon", "skipped: newer frame"), (11.5, "uon", "skipped: newer frame"), (20.0, "fpht", "late")]
+    t = stage_table(seen, sizes, drops, camera, 10.0, 14.0)
+    assert t["stages"]["stereo"] == {"cpu_ms_per_frame": 120.0, "cpu_share_of_one_core": 0.3, "frames_dropped": 3}
+    assert t["stages"]["uon"]["cpu_ms_per_frame"] == 100.0
+    assert "fpht" not in t["stages"]  # its counter restarted inside the span: no figure rather than a wrong one
+    assert t["stage_cpu_ms_per_frame_sum"] == 220.0
+    assert t["bus_kb_per_frame"] == {"camera.stereo": 3000.0}
+    assert t["drop_reasons"] == {"uon: skipped: newer frame": 2}

@@ -223,7 +223,7 @@ def stage_table(status: list, bytes_seen: list, dropped: list, camera: list, t0:
             continue  # restarted inside the span, or a process that does not report its CPU
         span_s = max((end.stamp_ns - start.stamp_ns) / 1e9, 1e-9)
         cpu_s = end.extra["cpu_s"] - start.extra["cpu_s"]
-        stages[name] = {"cpu_ms_per_frame": round(1e3 * cpu_s / frames, 1),
+        stages[name] = {"cpu_ms_per_camera_frame": round(1e3 * cpu_s / frames, 1),
                         "cpu_share_of_one_core": round(cpu_s / span_s, 3),
                         "frames_dropped": end.frames_dropped - start.frames_dropped}
     per_stream = collections.Counter()
@@ -232,7 +232,7 @@ def stage_table(status: list, bytes_seen: list, dropped: list, camera: list, t0:
             per_stream[name] += n
     reasons = collections.Counter(f"{stage}: {reason}" for at, stage, reason in dropped if t0 <= at < t1)
     return {"stages": stages,
-            "stage_cpu_ms_per_frame_sum": round(sum(v["cpu_ms_per_frame"] for v in stages.values()), 1),
+            "stage_cpu_ms_per_camera_frame_sum": round(sum(v["cpu_ms_per_camera_frame"] for v in stages.values()), 1),
             "bus_kb_per_frame": {k: round(v / frames / 1e3, 1) for k, v in sorted(per_stream.items())},
             "drop_reasons": dict(reasons.most_common(12))}
 
@@ -312,7 +312,7 @@ def bench_pipeline(window_s: float = 10.0, repeats: int = 3, warmup_s: float = 5
                             windows[0][0], windows[-1][1])
     out = summarise(fused, camera, windows, status, rate_hz, window_s)
     cores = os.cpu_count() or 1
-    total = table["stage_cpu_ms_per_frame_sum"]
+    total = table["stage_cpu_ms_per_camera_frame_sum"]
     return {**out, "source": source, "camera_frames_cached": cached, **table,
             "cpu_bound_fps": round(1e3 * cores / total, 2) if total else None, "cores": cores,
             "load_avg_1m": round(os.getloadavg()[0], 2), "target_fused_fps": 15.0 if width >= 2048 else 22.0}

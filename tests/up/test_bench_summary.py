@@ -59,9 +59,9 @@ def test_stage_table_turns_each_process_cpu_counter_into_ms_per_camera_frame():
     sizes = [(10.0 + 0.4 * k, "camera.stereo", 3_000_000) for k in range(10)] + [(9.0, "camera.stereo", 1)]
     drops = [(11.0, "uon", "skipped: newer frame"), (11.5, "uon", "skipped: newer frame"), (20.0, "fpht", "late")]
     t = stage_table(seen, sizes, drops, camera, 10.0, 14.0)
-    assert t["stages"]["stereo"] == {"cpu_ms_per_frame": 120.0, "cpu_share_of_one_core": 0.3, "frames_dropped": 3}
-    assert t["stages"]["uon"]["cpu_ms_per_frame"] == 100.0
+    assert t["stages"]["stereo"] == {"cpu_ms_per_camera_frame": 120.0, "cpu_share_of_one_core": 0.3, "frames_dropped": 3}
+    assert t["stages"]["uon"]["cpu_ms_per_camera_frame"] == 100.0
     assert "fpht" not in t["stages"]  # its counter restarted inside the span: no figure rather than a wrong one
-    assert t["stage_cpu_ms_per_frame_sum"] == 220.0
+    assert t["stage_cpu_ms_per_camera_frame_sum"] == 220.0
     assert t["bus_kb_per_frame"] == {"camera.stereo": 3000.0}
     assert t["drop_reasons"] == {"uon: skipped: newer frame": 2}

@@ -20,9 +20,11 @@ from tests.system.up import start_up
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
-NO_CAMERA_ARGS = [a for i, a in enumerate(UP_ARGS) if not (a.startswith("camera.") or
-                                                           (a == "--set" and UP_ARGS[i + 1].startswith("camera.")))]
-FIELDS = ("u", "width", "v_top", "v_bottom", "disparity", "confidence", "p_uon", "p_fpht", "channels")
+# the system test's settings less the camera's (`up` refuses settings for a service it does not start)
+_PAIRS = list(zip(UP_ARGS[::2], UP_ARGS[1::2]))
+assert all(flag == "--set" for flag, _ in _PAIRS)
+NO_CAMERA_ARGS = [x for flag, value in _PAIRS if not value.startswith("camera.") for x in (flag, value)]
+FIELDS = m.STIXEL_INT_FIELDS + m.STIXEL_FLOAT_FIELDS
 
 
 def _ready(up):
@@ -74,7 +76,8 @@ def _replay_into_no_camera(procs, tmp_path, recording):
     session = open_session(BusOptions(connect=[up.hub]))
     sub = session.declare_subscriber(streams.key("ego", "fusion.stixels"), on_fused)
     try:
-        replay = procs.lostcargo("replay", "replay", str(recording), "--connect", up.hub,
+        # at half the recorded rate: the test compares computation, a loaded machine must not degrade frames
+        replay = procs.lostcargo("replay", "replay", str(recording), "--connect", up.hub, "--rate", "0.5",
                                  "--streams", "camera.stereo", "--no-progress")
         assert replay.wait(timeout=120) == 0, procs.log("replay")
         last = max(f.header.frame_id for f in decode_cameras(recording))
@@ -82,7 +85,8 @@ def _replay_into_no_camera(procs, tmp_path, recording):
     finally:
         sub.undeclare()
         session.close()
-    return _fused(got)
+    with lock:
+        return list(got)
 
 
 def decode_cameras(path):
@@ -94,9 +98,11 @@ def test_replay_into_up_no_camera_fuses_the_same_stixels(procs, tmp_path):
     SYNTH_CACHE.mkdir(exist_ok=True)
     recording, original, cameras = _record_up(procs, tmp_path)
     assert cameras >= 10
-    replayed = _replay_into_no_camera(procs, tmp_path, recording)
+    received = _replay_into_no_camera(procs, tmp_path, recording)
+    replayed = _fused(received)
     common = sorted(set(original) & set(replayed))
-    assert len(common) >= max(5, len(original) // 2), (sorted(original), sorted(replayed))
+    assert len(common) >= max(5, len(original) // 2), (sorted(original), [(f.header.frame_id, f.missing)
+                                                                           for f in received])
     for fid in common:
         a, b = original[fid], replayed[fid]
         assert a.method == b.method

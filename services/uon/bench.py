@@ -61,6 +61,7 @@ def bench_uon(model_path: str | None = None, repetitions: int = 20, width: int =
     full_med, _ = _median_ms(lambda: uon_stixels(argmax3(probs), disp, cam, stixel_width, probs), repetitions)
     n_stixels = len(uon_stixels(argmax, disp, cam, stixel_width, probs)["u"])
     argmax_med, _ = _median_ms(lambda: argmax3(probs), repetitions)
+    bands = bench_bands(model, cfg, repetitions)
     return {
         "model": str(path),
         "providers": model.providers,
@@ -74,4 +75,19 @@ def bench_uon(model_path: str | None = None, repetitions: int = 20, width: int =
         "stixels_p90_ms": round(stix_p90, 3),
         "stixels_count": n_stixels,
         "argmax_and_stixels_median_ms": round(full_med, 3),
+        **bands,
     }
+
+
+def bench_bands(model, cfg, repetitions: int) -> dict:
+    """The heat map of a 2048x1024 input, two ways, in the same run: the whole image at the model's
+    processing width (today's default) and the bands view (far band native, near band halved)."""
+    from services.uon.pipeline import heatmap_probs
+
+    img, _, cam = _scene(2048, 1024)
+    full = cfg.model_copy(update={"view": "full"})
+    banded = cfg.model_copy(update={"view": "bands"})
+    f_med, _ = _median_ms(lambda: heatmap_probs(model, img, cam, full), repetitions)
+    b_med, b_p90 = _median_ms(lambda: heatmap_probs(model, img, cam, banded), repetitions)
+    return {"heatmap_2048_full_at_input_width_median_ms": round(f_med, 2),
+            "heatmap_2048_bands_median_ms": round(b_med, 2), "heatmap_2048_bands_p90_ms": round(b_p90, 2)}

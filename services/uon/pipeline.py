@@ -77,15 +77,20 @@ def calibrate(probs: np.ndarray, temperature: float) -> np.ndarray:
     return (e / e.sum(axis=0, keepdims=True)).astype(np.float32)
 
 
-def _band_probs(model: UonModel, left: np.ndarray, v0: int, v1: int, scale: float) -> np.ndarray:
-    """Network probabilities of rows [v0, v1) of ``left`` processed at ``scale``, on the input grid."""
+def _band_probs(model: UonModel, left: np.ndarray, v0: int, v1: int, scale: float, out: np.ndarray) -> None:
+    """Network probabilities of rows [v0, v1) of ``left`` processed at ``scale``, written into ``out``
+    (3, v1 - v0, W) on the input grid (one bilinear resize per class, straight into place)."""
     rows = left[v0:v1]
     h, w = rows.shape[:2]
     ph, pw = max(16, int(round(h * scale))), max(16, int(round(w * scale)))
     if (ph, pw) != (h, w):
         rows = cv2.resize(rows, (pw, ph), interpolation=cv2.INTER_AREA)
     probs = model.run(rows.transpose(2, 0, 1)[None].astype(np.float32))[0]
-    return probs_at(probs, (h, w))
+    if probs.shape[1:] == (h, w):
+        out[:] = probs
+        return
+    for c in range(probs.shape[0]):
+        cv2.resize(probs[c], (w, h), dst=out[c], interpolation=cv2.INTER_LINEAR)
 
 
 def banded_probs(model: UonModel, left: np.ndarray, camera: CameraModel, cfg: UonConfig) -> np.ndarray:
@@ -101,17 +106,19 @@ def banded_probs(model: UonModel, left: np.ndarray, camera: CameraModel, cfg: Uo
     if (camera.width, camera.height) != (W, H):
         raise ValueError(f"camera is for {camera.width}x{camera.height}, image is {W}x{H}")
     b = band_layout(camera, cfg.split_m, far_scale=cfg.far_scale, near_scale=cfg.near_scale)
-    out = np.zeros((3, H, W), np.float32)
-    out[BACKGROUND] = 1.0
-    near = _band_probs(model, img, b.near.v0, b.near.v1, b.near.scale)
-    out[:, b.near.v0:] = near
-    far = _band_probs(model, img, b.far.v0, b.far.v1, b.far.scale)
+    out = np.empty((3, H, W), np.float32)
+    out[:, : b.far.v0] = 0.0
+    out[BACKGROUND, : b.far.v0] = 1.0
+    _band_probs(model, img, b.near.v0, b.near.v1, b.near.scale, out[:, b.near.v0:])
+    far = np.empty((3, b.far.rows, W), np.float32)
+    _band_probs(model, img, b.far.v0, b.far.v1, b.far.scale, far)
     rows = np.arange(b.far.v0, b.far.v1)
     # weight of the far band: 1 above the split, fading to 0 at the far band's end
     wf = np.clip((b.far.v1 - rows) / max(1, b.far.v1 - b.split_row), 0, 1).astype(np.float32)
     wf[rows < b.near.v0] = 1.0
     seg = out[:, b.far.v0:b.far.v1]
-    out[:, b.far.v0:b.far.v1] = far * wf[None, :, None] + seg * (1 - wf[None, :, None])
+    seg *= (1 - wf)[None, :, None]
+    seg += far * wf[None, :, None]
     return out
 
 

@@ -209,9 +209,8 @@ def train(opts: TrainOptions) -> dict:
             if saved.get(key) != getattr(opts, key):
                 raise ValueError(f"checkpoint {last} has {key}={saved.get(key)!r}, options say {getattr(opts, key)!r}")
         log.info("resuming from %s at epoch %d, step %d", src, state["epoch"], state["step"])
-        # a resumed run continues its schedule: epochs and the time budget count on from the checkpoint
-        opts = dataclasses.replace(opts, epochs=opts.epochs + state["epoch"])
-        state["elapsed_s"] = 0.0  # the time budget is this run's
+        # --epochs counts from the first run (cumulative); a --max-minutes budget is this run's own
+        state["elapsed_s"] = 0.0
         state["runs"] = state.get("runs", []) + [{"from_step": state["step"], "data": opts.data}]
     train_frames, val_frames = [], []
     for root in str(opts.data).split(","):  # several folders: each split into train and validation frames

@@ -93,6 +93,11 @@ def test_train_command_checkpoints_resumes_and_exports(dataset, tmp_path):
     assert main(common + ["--epochs", "2", "--resume"]) == 0
     hist = json.loads((ck / "history.json").read_text())
     assert [h["epoch"] for h in hist] == [1, 2] and hist[1]["steps"] == 6
+    # the small checkpoint beside the ONNX file continues training (cumulative steps)
+    assert (tmp_path / "uon.pt").exists()
+    assert main(common + ["--epochs", "3", "--resume", str(tmp_path / "uon.pt")]) == 0
+    hist = json.loads((ck / "history.json").read_text())
+    assert [h["epoch"] for h in hist] == [1, 2, 3] and hist[2]["steps"] == 9
     model = load_checked(out)
     assert model.metadata["arch"] == "fast"
     assert model.predict(np.zeros((H, W, 3), np.uint8)).shape == (3, H, W)

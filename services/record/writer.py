@@ -22,6 +22,9 @@ from services.record import foxglove as fx
 log = logging.getLogger(__name__)
 
 COMPRESSIONS = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+# lz4: about twice as fast as zstd on camera frames (files about 1.4x larger), and a live recorder
+# has to keep up with the camera
+DEFAULT_COMPRESSION = "lz4"
 
 
 def part_path(path: Path) -> Path:
@@ -41,7 +44,7 @@ class Recorder:
     """One MCAP recording. ``add`` each payload, then ``finish`` (or use it as a context manager)."""
 
     def __init__(self, path: str | Path, vehicle: str, *, foxglove: bool = True, image_format: str = "jpeg",
-                 compression: str = "zstd"):
+                 compression: str = DEFAULT_COMPRESSION):
         if image_format not in fx.IMAGE_FORMATS:
             raise ValueError(f"image format {image_format!r}: choose from {', '.join(fx.IMAGE_FORMATS)}")
         if compression not in COMPRESSIONS:

@@ -27,6 +27,7 @@ SECTIONS: dict[str, str] = {
     "gateway": "services.bench.gateway:bench_gateway",
     "network": "services.deploy.bench:bench_network",
     "synth": "services.camera.bench:bench_synth",
+    "record": "services.record.bench:bench_record",
 }
 
 

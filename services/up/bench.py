@@ -93,20 +93,23 @@ class _Listener:
             self.fused.append((at, f.header.frame_id, now - f.header.stamp_ns, f.degraded, f.missing))
 
     def _on_status(self, sample) -> None:
-        try:
-            st = decode(sample.payload.to_bytes(), m.Status)
-        except ProtoError:
-            return
-        with self.lock:
-            self.status.append((time.monotonic(), st))
+        st = self._decoded(sample, m.Status)
+        if st is not None:
+            with self.lock:
+                self.status.append((time.monotonic(), st))
 
     def _on_dropped(self, sample) -> None:
+        d = self._decoded(sample, m.FrameDropped)
+        if d is not None:
+            with self.lock:
+                self.dropped.append((time.monotonic(), d.stage, d.reason))
+
+    @staticmethod
+    def _decoded(sample, cls):
         try:
-            d = decode(sample.payload.to_bytes(), m.FrameDropped)
+            return decode(sample.payload.to_bytes(), cls)
         except ProtoError:
-            return
-        with self.lock:
-            self.dropped.append((time.monotonic(), d.stage, d.reason))
+            return None  # not ours to judge: the services count what they cannot decode
 
     def camera_cache(self) -> tuple[int, bool] | None:
         """(frames cached, rendering finished) from the camera's newest status, None before one came."""

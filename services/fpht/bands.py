@@ -17,7 +17,7 @@ from proto.messages import CameraModel
 from services.common.bands import band_layout
 from services.common.stixels import concat, scale_columns, select
 from services.fpht.config import FphtConfig
-from services.fpht.detector import Diagnostics, detect_grid
+from services.fpht.detector import Diagnostics, detect_grid, on_tall_surface
 from services.stereo.sgm import pair_to_grey, resize_to
 
 
@@ -58,18 +58,33 @@ def detect_bands(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, cam
     s = camera.width / input_camera.width
     bands = band_layout(input_camera, cfg.split_m, near_scale=s)
     gl, gr = pair_to_grey(left, right)
+    # the tall-surface test looks up to 1.6 × max_obstacle_height_m above a stixel: beyond the top of
+    # the near band, so it runs once on the merged stixels over the whole processing disparity
+    band_cfg = cfg.model_copy(update={"drop_tall_surfaces": False})
 
     v1 = far_row0 + far.shape[0]
     far_cols, far_diag = detect_grid(gl[far_row0:v1].astype(np.float32), gr[far_row0:v1].astype(np.float32),
-                                     far, crop_camera(input_camera, far_row0, v1), cfg)
+                                     far, crop_camera(input_camera, far_row0, v1), band_cfg)
     far_cols = _shift_rows(far_cols, far_row0)
     far_cols = select(far_cols, bands.owner(far_cols["v_bottom"]))
 
     n0 = int(np.floor(bands.near.v0 * s))
     pl = resize_to(gl, camera.width, camera.height)[n0:].astype(np.float32)
     pr = resize_to(gr, camera.width, camera.height)[n0:].astype(np.float32)
-    near_cols, near_diag = detect_grid(pl, pr, disparity[n0:], crop_camera(camera, n0, camera.height), cfg)
+    near_cols, near_diag = detect_grid(pl, pr, disparity[n0:], crop_camera(camera, n0, camera.height), band_cfg)
     near_cols = scale_columns(_shift_rows(near_cols, n0), 1.0 / s)
     near_cols = select(near_cols, ~bands.owner(near_cols["v_bottom"]))
+    if cfg.drop_tall_surfaces:
+        far_cols, near_cols = (_drop_tall(c, disparity, camera, s, cfg) for c in (far_cols, near_cols))
     far_diag.stixels, near_diag.stixels = len(far_cols["u"]), len(near_cols["u"])
     return concat(far_cols, near_cols), {"far": far_diag, "near": near_diag}
+
+
+def _drop_tall(cols: dict[str, np.ndarray], disparity: np.ndarray, camera: CameraModel, s: float,
+               cfg: FphtConfig) -> dict[str, np.ndarray]:
+    """Input-pixel stixels without those on surfaces taller than the spec (processing disparity)."""
+    p = scale_columns(cols, s)
+    w = np.maximum(np.minimum(p["width"], disparity.shape[1] - p["u"]), 1)
+    tall = on_tall_surface(p["u"], w, np.minimum(p["v_bottom"], disparity.shape[0] - 1), p["disparity"],
+                           disparity, camera, cfg.max_obstacle_height_m, cfg.fit_tol_px, cfg.fit_tol_rel)
+    return select(cols, ~tall)

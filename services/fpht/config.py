@@ -46,7 +46,7 @@ class FphtConfig(BaseModel):
     fine_step_px: float = Field(0.25, gt=0, le=1, description="sample spacing of the second stage, px")
     fine_half_steps: int = Field(1, ge=1, le=8, description="the second stage samples α ± this many steps")
     free_inclination_max_deg: float = Field(
-        6.0, ge=0, le=30,
+        2.0, ge=0, le=30,
         description="free space may be a road plane inclined by up to ± this against the camera's road "
                     "(crests, sags, pitching); tried in the second stage")
     free_inclination_samples: int = Field(3, ge=1, le=9, description="inclinations tried, evenly spaced")
@@ -54,12 +54,17 @@ class FphtConfig(BaseModel):
                                  description="obstacle points need SSD_o / (n·σ_r²) at most this (the plane fits)")
     min_sgm_valid_share: float = Field(0.5, ge=0, le=1,
                                        description="obstacle points need SGM values on this share of the patch")
-    gamma: float = Field(9.0, ge=-1000.0, le=10000.0,
-                         description="decision threshold on T = (SSD_f - SSD_o)/σ_r²; obstacle where T > gamma")
+    gamma: float = Field(
+        80.0, ge=-1000.0, le=10000.0,
+        description="decision threshold on T = (SSD_f - SSD_o)/σ_r²; obstacle where T > gamma. The working "
+                    "point: the smallest γ of 9, 16, 25, 40, 60, 80, 100, … whose false positives stay at or "
+                    "below 0.5 per frame on 20 held-out rendered frames (2048×1024, train split, seed 4242; "
+                    "`python -m services.fpht.tune --data data/tune2048 --split train --gammas …`), never the "
+                    "test split: 80 (27 % detection, 0.50 FP per frame there; γ = 16: 45 % at 1.45)")
     noise_sigma: float | None = Field(None, gt=0, le=64,
                                       description="grey-level noise σ of one image; None = estimated per frame")
     noise_sigma_min: float = Field(1.0, gt=0, le=64, description="floor of the estimated σ, grey levels")
-    model_sigma_px: float = Field(0.2, ge=0, le=5,
+    model_sigma_px: float = Field(0.1, ge=0, le=5,
                                   description="disparity error a planar model leaves (resampling, surface "
                                               "relief), px; adds (model_sigma_px·∂L/∂u)² to the residual variance")
     min_texture_snr: float = Field(1.0, ge=0, le=1e6,
@@ -70,8 +75,10 @@ class FphtConfig(BaseModel):
     # --- visibility (services/fpht/visibility.py) -------------------------------------------------
     visibility: bool = Field(True, description="leave out patches whose road the right camera cannot see "
                                                "(hidden behind a nearer surface to their right)")
-    max_hidden_share: float = Field(0.3, ge=0, le=1, description="patches with more hidden road than this "
+    max_hidden_share: float = Field(0.15, ge=0, le=1, description="patches with more hidden road than this "
                                                                  "share are untestable")
+    tall_occluders_only: bool = Field(True, description="only surfaces taller than max_obstacle_height_m hide "
+                                                        "road (visibility.tall_occluder_ratio)")
     visibility_tol_px: float = Field(1.0, ge=0, le=64, description="disparity margin of the visibility test, px")
     # --- bands (services/common/bands.py) ---------------------------------------------------------
     split_m: float = Field(FAR_SPLIT_M, gt=0, le=1000,
@@ -93,7 +100,10 @@ class FphtConfig(BaseModel):
     fit_tol_rel: float = Field(0.02, ge=0, le=1)
     fit_drop_share: float | None = Field(None, ge=0, le=1,
                                          description="drop a stixel SGM contradicts where SGM is valid on this share")
-    cell_lift: float = Field(0.0, ge=-1, le=1,
+    drop_tall_surfaces: bool = Field(True, description="drop stixels on surfaces SGM sees rising higher than "
+                                                       "max_obstacle_height_m (cars, walls, posts; "
+                                                       "detector.on_tall_surface)")
+    cell_lift: float = Field(0.5, ge=-1, le=1,
                              description="a point's cell (stride_v rows) is lifted by this many strides above "
                                          "its patch centre")
     columns_from_points: bool = Field(False, description="a stixel spans only the columns its point cells "

@@ -19,7 +19,7 @@ from services.common.stixels import make_columns
 from services.fpht.clusters import label_clusters
 from services.fpht.config import FphtConfig
 from services.fpht.hypotheses import Grid, PatchStats, integral_sums, make_grid, patch_statistics, prepare
-from services.fpht.visibility import hidden_share
+from services.fpht.visibility import hidden_share, tall_occluder_ratio
 from services.stereo.sgm import pair_to_grey, resize_to
 
 
@@ -199,6 +199,28 @@ def fit_to_disparity(u: np.ndarray, width: np.ndarray, v_top: np.ndarray, v_bot:
     return u, width, v_top, v_bot, keep
 
 
+def on_tall_surface(u: np.ndarray, width: np.ndarray, v_bot: np.ndarray, disp: np.ndarray, disparity: np.ndarray,
+                    camera: CameraModel, max_height_m: float, tol_px: float, tol_rel: float) -> np.ndarray:
+    """(n,) bool: stixels whose surface SGM sees rising higher than ``max_height_m`` above their foot.
+
+    Lost cargo is at most max_height_m tall. A vertical surface that SGM still finds at the
+    stixel's disparity in the rows from 1.1 to 1.6 × that height above the stixel's lowest row
+    (on at least half of the stixel's columns' pixels there) is a car, a wall or a post: the
+    points on its lower edge and its wheels are real vertical surfaces, but not obstacles on the
+    road. Where those rows are outside the image the stixel is not judged (False).
+    """
+    tall = np.zeros(len(u), bool)
+    fb = camera.fx * camera.baseline_m
+    for i in range(len(u)):
+        rows = camera.fy * max_height_m * disp[i] / fb  # rows of max_height_m at Z = fb / d
+        v0, v1 = int(np.floor(v_bot[i] - 1.6 * rows)), int(np.ceil(v_bot[i] - 1.1 * rows))
+        if v0 < 0 or v1 <= v0:
+            continue
+        win = disparity[v0:v1, u[i]:u[i] + width[i]]
+        tall[i] = bool(np.mean(np.abs(win - disp[i]) <= tol_px + tol_rel * disp[i]) >= 0.5)
+    return tall
+
+
 def stixels_from_points(points: np.ndarray, stats: PatchStats, grid: Grid, camera: CameraModel,
                         cfg: FphtConfig, shape: tuple[int, int],
                         disparity: np.ndarray | None = None) -> dict[str, np.ndarray]:
@@ -260,6 +282,12 @@ def stixels_from_points(points: np.ndarray, stats: PatchStats, grid: Grid, camer
             u, width, v_top_i, v_bot_i, disp, counts, llr = (a[keep] for a in (u, width, v_top_i, v_bot_i, disp,
                                                                                counts, llr))
             n = int(keep.sum())
+    if disparity is not None and cfg.drop_tall_surfaces:
+        keep = ~on_tall_surface(u, width, v_bot_i, disp, disparity, camera, cfg.max_obstacle_height_m,
+                                cfg.fit_tol_px, cfg.fit_tol_rel)
+        u, width, v_top_i, v_bot_i, disp, counts, llr = (a[keep] for a in (u, width, v_top_i, v_bot_i, disp,
+                                                                           counts, llr))
+        n = int(keep.sum())
     rows = v_bot_i - v_top_i + 1
     with np.errstate(over="ignore"):
         confidence = 1.0 / (1.0 + np.exp(np.clip(llr, -50, 50)))  # paper eq. 4
@@ -302,7 +330,8 @@ def detect_grid(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, came
     untestable = np.zeros(grid.shape, bool)
     if cfg.visibility:
         road_d = np.maximum(road_disparity(np.arange(disparity.shape[0]), camera), 0.0)
-        untestable = stats.valid & (hidden_share(disparity, road_d, grid, cfg.visibility_tol_px)
+        ratio = tall_occluder_ratio(cfg.max_obstacle_height_m, camera.height_m) if cfg.tall_occluders_only else 1.0
+        untestable = stats.valid & (hidden_share(disparity, road_d, grid, cfg.visibility_tol_px, ratio)
                                     > cfg.max_hidden_share)
         points &= ~untestable
     cols = stixels_from_points(points, stats, grid, camera, cfg, disparity.shape, disparity)

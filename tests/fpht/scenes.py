@@ -80,6 +80,8 @@ NATIVE_SPECS = {
     "mark5": lambda: simple_scene(markings=[MARK5]),
     "shadow5": lambda: simple_scene(shadows=[SHADOW5]),
     "curb": _high_curb,
+    # a parked car at 15 m in the window's right half: it hides a strip of road left of it
+    "car": lambda: simple_scene(props=[dict(kind="car", distance_m=15.0, lateral_m=1.2)]),
     "flat": lambda: simple_scene(),
 }
 

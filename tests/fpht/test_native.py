@@ -16,6 +16,12 @@ from tests.fpht import scenes
 
 pytestmark = pytest.mark.slow
 
+# The default γ is the working point of at most 0.5 false positives per frame on held-out
+# frames (FphtConfig.gamma); a 5 cm box at 20 m scores T ≈ 20–40, so the box is looked for at the
+# sensitive point γ = 16 (1.45 false positives per frame there). The things that must not be
+# obstacles are checked at both.
+SENSITIVE = dict(gamma=16.0)
+
 
 def run(name, **cfg):
     r = scenes.scene_native(name)
@@ -31,7 +37,7 @@ def footprint(name):
 
 
 def test_box_of_5_cm_at_20_m_is_found_in_the_far_band():
-    r, cols, _, m = run("box5")
+    r, cols, _, m = run("box5", **SENSITIVE)
     (obj,) = r.objects
     assert obj["height_px"] <= 10  # really a tiny obstacle at this resolution
     assert m.detected == {obj["instance_id"]}
@@ -47,14 +53,15 @@ def test_box_is_missed_at_half_resolution():
     r = scenes.scene_native("box5")
     frame, disp = scenes.native_messages("box5", bands=False)
     assert disp.far_disparity is None
-    cols, _ = fpht_columns(frame, disp, FphtConfig())
+    cols, _ = fpht_columns(frame, disp, FphtConfig(**SENSITIVE))
     m = match_frame(cols, r.labels, r.instances, ignore_band_px(r.camera.fx))
     assert m.detected == set()
 
 
+@pytest.mark.parametrize("gamma", [SENSITIVE["gamma"], FphtConfig().gamma])
 @pytest.mark.parametrize("name", ["mark5", "shadow5"])
-def test_marking_and_shadow_of_the_box_size_are_not_obstacles(name):
-    r, cols, _, m = run(name)
+def test_marking_and_shadow_of_the_box_size_are_not_obstacles(name, gamma):
+    r, cols, _, m = run(name, gamma=gamma)
     area = footprint(name)
     assert area.sum() > 100  # the marking / shadow is really in the image
     hits = [i for i in range(len(cols["u"]))
@@ -63,12 +70,27 @@ def test_marking_and_shadow_of_the_box_size_are_not_obstacles(name):
     assert m.n_fp == 0
 
 
-def test_road_hidden_behind_a_high_curb_is_untestable_not_an_obstacle():
-    _, _, flat, _ = run("flat")
-    r, cols, curb, m = run("curb")
-    # the 25 cm curb hides more road from the right camera than the plain scene's 12 cm one
-    assert curb["far"].untestable + curb["near"].untestable > flat["far"].untestable + flat["near"].untestable
+@pytest.mark.parametrize("gamma", [SENSITIVE["gamma"], FphtConfig().gamma])
+def test_strip_beside_a_high_curb_is_not_an_obstacle(gamma):
+    """A 25 cm curb hides a strip of road beside it from the right camera; being lower than the
+    obstacles looked for, it is no occluder for the visibility test: the strip is tested, and
+    must come out as free space."""
+    r, cols, _, m = run("curb", gamma=gamma)
     assert m.n_fp == 0
+
+
+@pytest.mark.parametrize("gamma", [SENSITIVE["gamma"], FphtConfig().gamma])
+def test_road_a_parked_car_hides_is_counted_untestable(gamma):
+    _, _, flat, _ = run("flat", gamma=gamma)
+    _, _, car, _ = run("car", gamma=gamma)
+    hidden = car["far"].untestable + car["near"].untestable
+    assert hidden > flat["far"].untestable + flat["near"].untestable + 20
+
+
+@pytest.mark.xfail(strict=True, reason="known: two stixels beside the car remain, one on road left of its "
+                                       "receding side, one a row under its wheel (services/fpht/MODEL.md §8)")
+def test_nothing_beside_a_parked_car_is_an_obstacle():
+    assert run("car")[3].n_fp == 0
 
 
 def test_step_publishes_input_pixels_and_the_nominal_width():

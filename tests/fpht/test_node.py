@@ -10,6 +10,9 @@ from tests.fpht import scenes
 from tests.stereo.test_node_and_command import RecordingSession
 
 
+CFG = FphtConfig(gamma=16.0)  # sensitive enough to find the scene's box (the default γ is not)
+
+
 def _pair(fid, name="box"):
     r = scenes.scene(name)
     disp, cam = scenes.sgm(name)
@@ -20,14 +23,14 @@ def _pair(fid, name="box"):
 
 def test_stixels_are_published_in_input_pixels_for_the_matching_frame():
     session = RecordingSession()
-    node = FphtNode(session, config=FphtConfig())
+    node = FphtNode(session, config=CFG)
     node.setup()
     frame, dmsg = _pair(3)
     node.handle("camera.stereo", frame)
     node.handle("stereo.disparity", dmsg)
     (out,) = session.of("fpht/stixels", m.StixelFrame)
     assert out.header.frame_id == 3 and out.producer == "fpht" and len(out) > 0
-    direct = detect(frame.left, frame.right, dmsg.disparity, dmsg.camera, FphtConfig())
+    direct = detect(frame.left, frame.right, dmsg.disparity, dmsg.camera, CFG)
     assert out.u.tolist() == direct["u"].tolist()  # 1024 in, 1024 processing: the same pixels
     assert (out.channels == m.CHANNEL_FPHT).all() and (out.confidence == out.p_fpht).all()
 

@@ -12,6 +12,12 @@ from tests.fpht import scenes
 
 pytestmark = pytest.mark.slow
 
+# the box is looked for at the sensitive point γ = 16 (see tests/fpht/test_native.py): the default
+# γ is the working point of at most 0.5 false positives per frame at 2048 px input. On this
+# one-grid 1024 px path the default cell lift (half a 4 px stride, chosen at 2048 px) leaves the
+# box's stixel 47 % on the box, a miss under the metric: the cells stay centred here.
+SENSITIVE = dict(gamma=16.0, cell_lift=0.0)
+
 
 def run(name, **cfg):
     r = scenes.scene(name)
@@ -24,7 +30,7 @@ def judged(r, cols):
 
 
 def test_box_of_20_cm_at_20_m_is_found_at_its_distance():
-    r, cols = run("box")
+    r, cols = run("box", **SENSITIVE)
     m = judged(r, cols)
     (obj,) = r.objects
     assert m.detected == {obj["instance_id"]}
@@ -38,9 +44,10 @@ def test_box_of_20_cm_at_20_m_is_found_at_its_distance():
         assert u0 - 16 <= cols["u"][i] <= u1 + 16 and v0 - 8 <= cols["v_top"][i] <= v1 + 8
 
 
+@pytest.mark.parametrize("cfg", [SENSITIVE, {}])
 @pytest.mark.parametrize("name", ["mark", "shadow"])
-def test_marking_and_shadow_of_the_same_size_are_not_obstacles(name):
-    r, cols = run(name)
+def test_marking_and_shadow_of_the_same_size_are_not_obstacles(name, cfg):
+    r, cols = run(name, **cfg)
     area = scenes.footprint_mask(name, r.labels.shape)
     assert area.sum() > 50  # the marking / shadow is really in the image
     hits = [i for i in range(len(cols["u"]))
@@ -65,7 +72,7 @@ def test_the_decision_is_made_on_intensities_not_on_sgm():
     _, cam = scenes.sgm("box")
     road_only = np.broadcast_to(np.maximum(road_disparity(np.arange(cam.height), cam), 0)[:, None],
                                 (cam.height, cam.width)).astype(np.float32)
-    cols = detect(r.left, r.right, road_only, cam, FphtConfig())
+    cols = detect(r.left, r.right, road_only, cam, FphtConfig(**SENSITIVE))
     m = judged(r, cols)
     assert m.detected == {r.objects[0]["instance_id"]}
     assert np.median(cols["distance_m"][m.tp]) == pytest.approx(r.objects[0]["gt_distance_m"], rel=0.05)

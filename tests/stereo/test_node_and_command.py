@@ -31,9 +31,9 @@ def test_node_publishes_disparity_keyed_by_frame_id_at_processing_resolution():
 def test_node_rebuilds_its_matcher_on_config():
     node = StereoNode(RecordingSession(), config=StereoConfig())
     node.setup()
-    old = node.step.matcher
+    old = node.step.matchers.near
     node.on_config(StereoConfig(num_disparities=96))
-    assert node.step.matcher is not old and node.step.matcher.getNumDisparities() == 96
+    assert node.step.matchers.near is not old and node.step.matchers.near.getNumDisparities() == 96
 
 
 def test_disparity_command_writes_lost_and_found_encoding(tmp_path):

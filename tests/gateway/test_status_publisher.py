@@ -57,4 +57,5 @@ def test_percentiles_and_rate_come_from_the_one_builder(bus_session):
     st = pub.build(state="running", latencies_ms=[1.0, 2.0, 3.0, 4.0, 100.0], fps=rate_hz([0.0, 0.25, 0.5]))
     assert st.latency_p50_ms == 3.0 and 4.0 < st.latency_p95_ms < 100.0 and st.fps == 4.0
     empty = pub.build(state="starting")
-    assert empty.latency_p50_ms == 0.0 and empty.fps == 0.0 and empty.errors == {} and empty.extra == {}
+    assert empty.latency_p50_ms == 0.0 and empty.fps == 0.0 and empty.errors == {}
+    assert set(empty.extra) == {"cpu_s"} and empty.extra["cpu_s"] > 0  # the process CPU counter, always there

@@ -144,7 +144,8 @@ class Augment:
     photometric: bool = True
     p_obstacle: float = 0.6  # share of crops centred on an obstacle instance
     paste: PasteOptions | None = dataclasses.field(default_factory=PasteOptions)  # None: no outlier exposure
-    p_road: float = 0.5  # share of the other crops centred on a free-space row (where obstacles go)
+    p_retexture: float = 0.3  # share of crops whose free space gets a random surface texture blended in
+    p_channel_swap: float = 0.15  # share of crops with permuted colour channels (palette randomisation)
 
 
 class CropSampler:
@@ -194,6 +195,10 @@ class CropSampler:
         c = frame.classes[y0:y0 + wh, x0:x0 + ww]
         if aug.paste is not None and frame.camera is not None:
             img, c = self._paste(frame, img, c, y0, x0)
+        if rng.random() < aug.p_retexture:
+            img = retexture_free_space(rng, img, c)
+        if rng.random() < aug.p_channel_swap:
+            img = np.ascontiguousarray(img[:, :, rng.permutation(3)])
         size = (self.crop_w, self.crop_h)
         if (wh, ww) != (self.crop_h, self.crop_w):
             img = cv2.resize(img, size, interpolation=cv2.INTER_LINEAR if scale > 1 else cv2.INTER_AREA)
@@ -212,6 +217,30 @@ class CropSampler:
         inst = frame.instances[y0:y0 + h, x0:x0 + w].copy()
         paste_obstacles(self.rng, work, c, inst, depth, cam, self.aug.paste, PASTED_ID0)
         return np.clip(work + 0.5, 0, 255).astype(np.uint8), c
+
+
+def retexture_free_space(rng: np.random.Generator, img: np.ndarray, classes: np.ndarray) -> np.ndarray:
+    """Blend a random surface texture (noise, stripes, checks, cells, gradient, flat tint, a crop of
+    the frame) into the free-space pixels: free space is the drivable surface whatever it looks like
+    (asphalt, concrete slabs, chip seal, cobbles); the road's own shading and markings show through."""
+    from services.uon.composite import TEXTURES, texture
+    from services.uon.labels import FREE
+
+    free = classes == FREE
+    if not free.any():
+        return img
+    h, w = classes.shape
+    kind = TEXTURES[rng.integers(len(TEXTURES))]
+    road_rgb = img[free].reshape(-1, 3).mean(0).astype(np.float32)
+    tex = texture(rng, h, w, kind, road_rgb, img)
+    x = img.astype(np.float32)
+    a = np.float32(rng.uniform(0.2, 0.6))
+    if rng.random() < 0.5:  # modulate: keeps the road's shading, changes its pattern and colour
+        new = x * (0.5 + tex / np.float32(255.0))
+    else:
+        new = x * (1 - a) + tex * a
+    x[free] = new[free]
+    return np.clip(x, 0, 255).astype(np.uint8)
 
 
 def photometric(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:

@@ -55,12 +55,13 @@ class FphtConfig(BaseModel):
     min_sgm_valid_share: float = Field(0.5, ge=0, le=1,
                                        description="obstacle points need SGM values on this share of the patch")
     gamma: float = Field(
-        80.0, ge=-1000.0, le=10000.0,
+        160.0, ge=-1000.0, le=10000.0,
         description="decision threshold on T = (SSD_f - SSD_o)/σ_r²; obstacle where T > gamma. The working "
-                    "point: the smallest γ of 9, 16, 25, 40, 60, 80, 100, … whose false positives stay at or "
-                    "below 0.5 per frame on 20 held-out rendered frames (2048×1024, train split, seed 4242; "
-                    "`python -m services.fpht.tune --data data/tune2048 --split train --gammas …`), never the "
-                    "test split: 80 (27 % detection, 0.50 FP per frame there; γ = 16: 45 % at 1.45)")
+                    "point: the smallest γ of 9, 16, 25, 40, 60, 80, 100, 130, 160 whose false positives stay "
+                    "at or below 0.5 per frame on 40 held-out rendered frames (2048×1024, train split, seeds "
+                    "4242 and 4343; `python -m services.fpht.tune --data data/tune2048 --split train "
+                    "--gammas …`), never the test split: 160 (17 % detection at 0.35 FP per frame there; "
+                    "γ = 16: 45 % at 2.05; services/fpht/MODEL.md §9)")
     noise_sigma: float | None = Field(None, gt=0, le=64,
                                       description="grey-level noise σ of one image; None = estimated per frame")
     noise_sigma_min: float = Field(1.0, gt=0, le=64, description="floor of the estimated σ, grey levels")
@@ -75,10 +76,10 @@ class FphtConfig(BaseModel):
     # --- visibility (services/fpht/visibility.py) -------------------------------------------------
     visibility: bool = Field(True, description="leave out patches whose road the right camera cannot see "
                                                "(hidden behind a nearer surface to their right)")
-    max_hidden_share: float = Field(0.15, ge=0, le=1, description="patches with more hidden road than this "
+    max_hidden_share: float = Field(0.05, ge=0, le=1, description="patches with more hidden road than this "
                                                                  "share are untestable")
     tall_occluders_only: bool = Field(True, description="only surfaces taller than max_obstacle_height_m hide "
-                                                        "road (visibility.tall_occluder_ratio)")
+                                                        "road (visibility.tall_surface_mask)")
     visibility_tol_px: float = Field(1.0, ge=0, le=64, description="disparity margin of the visibility test, px")
     # --- bands (services/common/bands.py) ---------------------------------------------------------
     split_m: float = Field(FAR_SPLIT_M, gt=0, le=1000,

@@ -19,7 +19,7 @@ from services.common.stixels import make_columns
 from services.fpht.clusters import label_clusters
 from services.fpht.config import FphtConfig
 from services.fpht.hypotheses import Grid, PatchStats, integral_sums, make_grid, patch_statistics, prepare
-from services.fpht.visibility import hidden_share, tall_occluder_ratio
+from services.fpht.visibility import hidden_share, tall_surface_mask
 from services.stereo.sgm import pair_to_grey, resize_to
 
 
@@ -330,8 +330,11 @@ def detect_grid(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, came
     untestable = np.zeros(grid.shape, bool)
     if cfg.visibility:
         road_d = np.maximum(road_disparity(np.arange(disparity.shape[0]), camera), 0.0)
-        ratio = tall_occluder_ratio(cfg.max_obstacle_height_m, camera.height_m) if cfg.tall_occluders_only else 1.0
-        untestable = stats.valid & (hidden_share(disparity, road_d, grid, cfg.visibility_tol_px, ratio)
+        occluder = None
+        if cfg.tall_occluders_only:
+            occluder = tall_surface_mask(disparity, camera.fy / (camera.fx * camera.baseline_m),
+                                         cfg.max_obstacle_height_m, cfg.fit_tol_px, cfg.fit_tol_rel)
+        untestable = stats.valid & (hidden_share(disparity, road_d, grid, cfg.visibility_tol_px, occluder)
                                     > cfg.max_hidden_share)
         points &= ~untestable
     cols = stixels_from_points(points, stats, grid, camera, cfg, disparity.shape, disparity)

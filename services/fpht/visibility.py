@@ -34,42 +34,47 @@ import numpy as np
 from services.fpht.hypotheses import Grid
 
 
-def nearest_right(disparity: np.ndarray, min_d: np.ndarray | None = None) -> np.ndarray:
-    """(h, w + 1): entry [v, u] = min over u' ≥ u of (u' − d(u')) (inf past the last column).
+def tall_surface_mask(disparity: np.ndarray, fy_over_fb: float, max_height_m: float,
+                      tol_px: float = 1.0, tol_rel: float = 0.02) -> np.ndarray:
+    """(h, w) bool: pixels whose surface SGM still sees ``max_height_m`` higher up (same column).
 
-    Only pixels with d > min_d[v] (default 0) count as occluders.
+    ``fy_over_fb`` = fy / (fx·B): a height of h metres at disparity d spans h·d·fy/(fx·B) rows.
+    Where that row lies above the image the top row stands in for it.
     """
     d = np.asarray(disparity, np.float32)
     h, w = d.shape
-    lo = np.zeros((h, 1), np.float32) if min_d is None else np.asarray(min_d, np.float32).reshape(h, 1)
-    x_right = np.where(d > lo, np.arange(w, dtype=np.float32)[None, :] - d, np.inf)
+    up = np.rint(max_height_m * fy_over_fb * d).astype(np.int64)
+    rows = np.clip(np.arange(h)[:, None] - up, 0, h - 1)
+    above = np.take_along_axis(d, rows, axis=0)
+    return (d > 0) & (up > 0) & (np.abs(above - d) <= tol_px + tol_rel * d)
+
+
+def nearest_right(disparity: np.ndarray, occluder: np.ndarray | None = None) -> np.ndarray:
+    """(h, w + 1): entry [v, u] = min over u' ≥ u of (u' − d(u')) (inf past the last column).
+
+    Only valid pixels where ``occluder`` holds (default all) count.
+    """
+    d = np.asarray(disparity, np.float32)
+    h, w = d.shape
+    ok = (d > 0) if occluder is None else (d > 0) & occluder
+    x_right = np.where(ok, np.arange(w, dtype=np.float32)[None, :] - d, np.inf)
     suffix = np.minimum.accumulate(x_right[:, ::-1], axis=1)[:, ::-1]
     return np.concatenate([suffix, np.full((h, 1), np.inf, np.float32)], axis=1)
 
 
-def tall_occluder_ratio(max_height_m: float, camera_height_m: float) -> float:
-    """A surface at disparity d' seen on a row where the road has disparity d_r rises
-    H·(d' − d_r)/d' above the road (H: camera height). It is taller than ``max_height_m`` where
-    d' > d_r / (1 − max_height_m / H): the factor returned (inf when no surface can be)."""
-    return 1.0 / (1.0 - max_height_m / camera_height_m) if max_height_m < camera_height_m else float("inf")
-
-
 def hidden_share(disparity: np.ndarray, road_d: np.ndarray, grid: Grid, tol_px: float = 1.0,
-                 occluder_ratio: float = 1.0) -> np.ndarray:
+                 occluder: np.ndarray | None = None) -> np.ndarray:
     """(Gi, Gj): share of every patch whose road partner is covered by a surface right of the patch.
 
     Args:
         disparity: (h, w) SGM disparity, px, 0 = invalid.
         road_d: (h,) disparity of the road hypothesis on each row, px.
         tol_px: margin of the comparison, px (SGM noise).
-        occluder_ratio: only surfaces with d' > occluder_ratio · road_d on their row occlude; with
-            :func:`tall_occluder_ratio` only those taller than an obstacle of the spec do (the
-            left part of a low obstacle is its own surface, hidden under H_f by design of the test).
+        occluder: (h, w) bool, the pixels that may occlude (:func:`tall_surface_mask`); None = all.
     """
     P = grid.size
     rows = grid.v_s[:, None] + np.arange(P)[None, :]  # (Gi, P)
-    min_d = occluder_ratio * np.asarray(road_d, np.float32) if occluder_ratio > 1.0 else None
-    occ = nearest_right(disparity, min_d)[rows][:, :, np.minimum(grid.u_s + P, disparity.shape[1])]  # (Gi, P, Gj)
+    occ = nearest_right(disparity, occluder)[rows][:, :, np.minimum(grid.u_s + P, disparity.shape[1])]  # (Gi, P, Gj)
     rd = np.asarray(road_d, np.float32)[rows][:, :, None]
     # pixel u_s + q is hidden where q > occ + tol + rd − u_s; count the q of 0 … P − 1 that are
     first_hidden = np.floor(occ + tol_px + rd - grid.u_s[None, None, :]) + 1

@@ -327,6 +327,44 @@ def prepare(left: np.ndarray, right: np.ndarray, top: int, *, presmooth_sigma: f
     return Prepared(left=left, stack=phase_stack(right, top, phases, interpolation), sigma=sigma, grad2_integral=ii)
 
 
+def _coarse_sweep(stack, grid: Grid, lc, energy, alpha0, slant: float, radius: int, radius_free: int):
+    """The 1 px sweep of both hypotheses with a parabola through the best cost: per hypothesis
+    ("f" free space, "o" obstacle) the minimal SSD and its offset, and where every strip was inside."""
+    ssd, alpha = {}, {}
+    inside_all = np.ones(grid.shape, bool)
+    for name, s, K in (("f", slant, radius_free), ("o", 0.0, radius)):
+        strips, inside = right_strips(stack, grid, alpha0, s, K)
+        rho = correlations(lc, strips, energy)
+        cost = 2.0 * energy[..., None] * (1.0 - rho)  # SSD after gain/offset removal, grey levels²
+        pos, vmin, _ = refine_minimum(cost)
+        ssd[name] = vmin
+        alpha[name] = alpha0 + K - pos
+        inside_all &= inside
+    return ssd, alpha, inside_all
+
+
+def _refine_selected(stack, grid: Grid, lc, energy, ssd: dict, alpha: dict, sel, slant: float, free_slants,
+                     fine_step: float, fine_half: int) -> None:
+    """The sub-pixel second stage on the selected patches ``sel`` = (rows, cols), in place; H_f is
+    the best of its admissible orientations."""
+    ii, jj = sel
+    lc_sel = lc[ii, :, jj, :]  # (N, P, P)
+    e_sel, v_sel, u_sel = energy[ii, jj], grid.v_s[ii], grid.u_s[jj]
+    a_o, v_o = fine_search(stack, lc_sel, e_sel, v_sel, u_sel, alpha["o"][ii, jj], 0.0, step=fine_step, half=fine_half)
+    a_f0 = alpha["f"][ii, jj]
+    slants = [np.full(len(ii), slant, np.float32)] if free_slants is None else free_slants(a_f0)
+    best_a, best_v = None, None
+    for sl in slants:
+        a_f, v_f = fine_search(stack, lc_sel, e_sel, v_sel, u_sel, a_f0, sl, step=fine_step, half=fine_half)
+        if best_v is None:
+            best_a, best_v = a_f, v_f
+        else:
+            better = v_f < best_v
+            best_a, best_v = np.where(better, a_f, best_a), np.where(better, v_f, best_v)
+    alpha["o"][ii, jj], ssd["o"][ii, jj] = a_o, v_o
+    alpha["f"][ii, jj], ssd["f"][ii, jj] = best_a, best_v
+
+
 def patch_statistics(left: np.ndarray, right: np.ndarray, grid: Grid, alpha0: np.ndarray, slant: float,
                      *, radius: int = 2, radius_free: int | None = None, sigma: float | None = None, sigma_min: float = 1.0,
                      min_texture_snr: float = 1.0, interpolation: str = "cubic",
@@ -374,18 +412,8 @@ def patch_statistics(left: np.ndarray, right: np.ndarray, grid: Grid, alpha0: np
     mean = np.einsum("apbq->ab", lp) / float(P * P)
     lc = lp - mean[:, None, :, None]
     energy = np.einsum("apbq,apbq->ab", lc, lc)
-    ssd = {}
-    alpha = {}
-    inside_all = np.ones(grid.shape, bool)
     radius_free = radius if radius_free is None else radius_free
-    for name, s, K in (("f", slant, radius_free), ("o", 0.0, radius)):
-        strips, inside = right_strips(stack, grid, alpha0, s, K)
-        rho = correlations(lc, strips, energy)
-        cost = 2.0 * energy[..., None] * (1.0 - rho)  # SSD after gain/offset removal, grey levels²
-        pos, vmin, _ = refine_minimum(cost)
-        ssd[name] = vmin
-        alpha[name] = alpha0 + K - pos
-        inside_all &= inside
+    ssd, alpha, inside_all = _coarse_sweep(stack, grid, lc, energy, alpha0, slant, radius, radius_free)
     # residual variance per pixel: sensor noise of both images plus the intensity error a
     # disparity model error of model_sigma_px causes on this patch's horizontal gradients
     grad2 = integral_sums(prepared.grad2_integral, grid, stack.row0) / float(P * P)
@@ -397,22 +425,7 @@ def patch_statistics(left: np.ndarray, right: np.ndarray, grid: Grid, alpha0: np
     sel = valid if refine_above is None else valid & (t > refine_above)
     ii, jj = np.nonzero(sel)
     if len(ii):
-        lc_sel = lc[ii, :, jj, :]  # (N, P, P)
-        e_sel, v_sel, u_sel = energy[ii, jj], grid.v_s[ii], grid.u_s[jj]
-        a_o, v_o = fine_search(stack, lc_sel, e_sel, v_sel, u_sel, alpha["o"][ii, jj], 0.0, step=fine_step,
-                               half=fine_half)
-        a_f0 = alpha["f"][ii, jj]
-        slants = [np.full(len(ii), slant, np.float32)] if free_slants is None else free_slants(a_f0)
-        best_a, best_v = None, None
-        for sl in slants:  # H_f is the best of its admissible orientations
-            a_f, v_f = fine_search(stack, lc_sel, e_sel, v_sel, u_sel, a_f0, sl, step=fine_step, half=fine_half)
-            if best_v is None:
-                best_a, best_v = a_f, v_f
-            else:
-                better = v_f < best_v
-                best_a, best_v = np.where(better, a_f, best_a), np.where(better, v_f, best_v)
-        alpha["o"][ii, jj], ssd["o"][ii, jj] = a_o, v_o
-        alpha["f"][ii, jj], ssd["f"][ii, jj] = best_a, best_v
+        _refine_selected(stack, grid, lc, energy, ssd, alpha, (ii, jj), slant, free_slants, fine_step, fine_half)
         t = (ssd["f"] - ssd["o"]) / sigma_r2
     t = np.where(valid, t, 0.0).astype(np.float32)
     return PatchStats(t=t, ssd_f=ssd["f"], ssd_o=ssd["o"], alpha_f=alpha["f"].astype(np.float32),

@@ -221,29 +221,24 @@ def on_tall_surface(u: np.ndarray, width: np.ndarray, v_bot: np.ndarray, disp: n
     return tall
 
 
-def stixels_from_points(points: np.ndarray, stats: PatchStats, grid: Grid, camera: CameraModel,
-                        cfg: FphtConfig, shape: tuple[int, int],
-                        disparity: np.ndarray | None = None) -> dict[str, np.ndarray]:
-    """Cluster obstacle points and cut the clusters into stixel columns (processing resolution).
-
-    A point stands for the stride-sized cell around its patch centre, so a stixel spans from
-    its highest to its lowest point's cell; its disparity is the median obstacle disparity α_o
-    of its points, its llr the mean of theirs.
-    """
-    h, w = shape
+def _kept_points(points: np.ndarray, stats: PatchStats, cfg: FphtConfig):
+    """(rows, cols, cluster label) of the obstacle points in clusters large and confident enough."""
     labels = label_clusters(points, stats.alpha_o, cfg.cluster_disparity_tol_px, cfg.cluster_disparity_tol_rel)
     if labels.max(initial=-1) < 0:
-        return make_columns(0)
+        return None
     ii, jj = np.nonzero(labels >= 0)
     lab = labels[ii, jj]
     sizes = np.bincount(lab)
     mean_t = np.bincount(lab, weights=stats.t[ii, jj]) / sizes
     keep = (sizes[lab] >= cfg.min_cluster_points) & (mean_t[lab] > cfg.gamma + 2.0 * cfg.min_cluster_llr)
-    ii, jj, lab = ii[keep], jj[keep], lab[keep]
-    if len(lab) == 0:
-        return make_columns(0)
-    vc = grid.v_c[ii]
-    uc = grid.u_c[jj]
+    return (ii[keep], jj[keep], lab[keep]) if keep.any() else None
+
+
+def _group_columns(ii, jj, lab, stats: PatchStats, grid: Grid, cfg: FphtConfig, shape: tuple[int, int]) -> dict:
+    """One stixel per (cluster, stixel-width column band): its box from the points' cells, the
+    median obstacle disparity and the mean llr of its points."""
+    h, w = shape
+    vc, uc = grid.v_c[ii], grid.u_c[jj]
     band = np.floor(uc / cfg.stixel_width_px).astype(np.int64)
     key = lab.astype(np.int64) * (w // cfg.stixel_width_px + 2) + band
     groups, inv = np.unique(key, return_inverse=True)
@@ -251,12 +246,10 @@ def stixels_from_points(points: np.ndarray, stats: PatchStats, grid: Grid, camer
     # a point's cell: stride-sized, lifted by cell_lift strides (the obstacle part of a patch that
     # straddles an obstacle's foot is its upper part; the road is below)
     half_v, lift = cfg.stride_v_px / 2.0, cfg.cell_lift * cfg.stride_v_px
-    v_top = np.full(n, np.inf)
-    v_bot = np.full(n, -np.inf)
+    v_top, v_bot = np.full(n, np.inf), np.full(n, -np.inf)
     np.minimum.at(v_top, inv, vc - half_v - lift)
     np.maximum.at(v_bot, inv, vc + half_v - lift)
-    u_lo = np.full(n, np.inf)
-    u_hi = np.full(n, -np.inf)
+    u_lo, u_hi = np.full(n, np.inf), np.full(n, -np.inf)
     np.minimum.at(u_lo, inv, uc - cfg.stride_u_px / 2.0)
     np.maximum.at(u_hi, inv, uc + cfg.stride_u_px / 2.0)
     counts = np.bincount(inv, minlength=n)
@@ -267,35 +260,53 @@ def stixels_from_points(points: np.ndarray, stats: PatchStats, grid: Grid, camer
     disp = alpha[order][starts + (counts - 1) // 2]  # per-group median (lower middle)
     u = (groups % (w // cfg.stixel_width_px + 2)) * cfg.stixel_width_px
     v_top_i = np.clip(np.floor(v_top), 0, h - 1).astype(np.int32)
-    v_bot_i = np.clip(np.ceil(v_bot) - 1, 0, h - 1).astype(np.int32)
-    v_bot_i = np.maximum(v_bot_i, v_top_i)
+    v_bot_i = np.maximum(np.clip(np.ceil(v_bot) - 1, 0, h - 1).astype(np.int32), v_top_i)
     width = np.minimum(cfg.stixel_width_px, w - u)
     if cfg.columns_from_points:  # only the columns the band's point cells cover
         u1 = np.minimum(u + width, np.ceil(u_hi)).astype(np.int64)
         u = np.maximum(u, np.floor(u_lo)).astype(np.int64)
         width = np.maximum(u1 - u, 1)
-    if disparity is not None and cfg.fit_to_sgm:
-        u, width, v_top_i, v_bot_i, keep = fit_to_disparity(
-            u, width, v_top_i, v_bot_i, disp, disparity, cfg.fit_tol_px, cfg.fit_tol_rel, cfg.fit_min_share,
-            cfg.fit_drop_share)
-        if not keep.all():
-            u, width, v_top_i, v_bot_i, disp, counts, llr = (a[keep] for a in (u, width, v_top_i, v_bot_i, disp,
-                                                                               counts, llr))
-            n = int(keep.sum())
-    if disparity is not None and cfg.drop_tall_surfaces:
-        keep = ~on_tall_surface(u, width, v_bot_i, disp, disparity, camera, cfg.max_obstacle_height_m,
-                                cfg.fit_tol_px, cfg.fit_tol_rel)
-        u, width, v_top_i, v_bot_i, disp, counts, llr = (a[keep] for a in (u, width, v_top_i, v_bot_i, disp,
-                                                                           counts, llr))
-        n = int(keep.sum())
-    rows = v_bot_i - v_top_i + 1
+    return {"u": u, "width": width, "v_top": v_top_i, "v_bottom": v_bot_i, "disparity": disp, "n_points": counts,
+            "llr": llr}
+
+
+def _checked_against_sgm(g: dict, disparity: np.ndarray, camera: CameraModel, cfg: FphtConfig) -> dict:
+    """Stixels fitted to the SGM surface they stand on; those on surfaces taller than an obstacle dropped."""
+    if cfg.fit_to_sgm:
+        u, width, v_top, v_bot, keep = fit_to_disparity(
+            g["u"], g["width"], g["v_top"], g["v_bottom"], g["disparity"], disparity, cfg.fit_tol_px,
+            cfg.fit_tol_rel, cfg.fit_min_share, cfg.fit_drop_share)
+        g = {**g, "u": u, "width": width, "v_top": v_top, "v_bottom": v_bot}
+        g = {k: v[keep] for k, v in g.items()}
+    if cfg.drop_tall_surfaces:
+        keep = ~on_tall_surface(g["u"], g["width"], g["v_bottom"], g["disparity"], disparity, camera,
+                                cfg.max_obstacle_height_m, cfg.fit_tol_px, cfg.fit_tol_rel)
+        g = {k: v[keep] for k, v in g.items()}
+    return g
+
+
+def stixels_from_points(points: np.ndarray, stats: PatchStats, grid: Grid, camera: CameraModel,
+                        cfg: FphtConfig, shape: tuple[int, int],
+                        disparity: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """Cluster obstacle points and cut the clusters into stixel columns (processing resolution).
+
+    A point stands for the stride-sized cell around its patch centre, so a stixel spans from
+    its highest to its lowest point's cell; its disparity is the median obstacle disparity α_o
+    of its points, its llr the mean of theirs.
+    """
+    kept = _kept_points(points, stats, cfg)
+    if kept is None:
+        return make_columns(0)
+    g = _group_columns(*kept, stats, grid, cfg, shape)
+    if disparity is not None:
+        g = _checked_against_sgm(g, disparity, camera, cfg)
+    n = len(g["u"])
+    rows = g["v_bottom"] - g["v_top"] + 1
     with np.errstate(over="ignore"):
-        confidence = 1.0 / (1.0 + np.exp(np.clip(llr, -50, 50)))  # paper eq. 4
+        confidence = 1.0 / (1.0 + np.exp(np.clip(g["llr"], -50, 50)))  # paper eq. 4
     return make_columns(
-        n, u=u, width=width, v_top=v_top_i, v_bottom=v_bot_i, disparity=disp,
-        distance_m=depth_m(disp, camera), height_m=metric_height_m(rows, disp, camera),
-        n_points=counts, llr=llr, confidence=confidence, p_fpht=confidence,
-        channels=np.full(n, CHANNEL_FPHT),
+        n, **g, distance_m=depth_m(g["disparity"], camera), height_m=metric_height_m(rows, g["disparity"], camera),
+        confidence=confidence, p_fpht=confidence, channels=np.full(n, CHANNEL_FPHT),
     )
 
 

@@ -62,10 +62,11 @@ class UonConfig(BaseModel):
                                                  "(0.5 = the paper's median; 0.75 keeps stixels tight on small "
                                                  "obstacles, chosen on held-out training frames, models/MODEL_CARD.md)")
     min_rows: int = Field(1, ge=1, le=256, description="shortest UON stixel kept, rows at input_width")
-    min_confidence: float = Field(0.6, ge=0.0, le=1.0,
+    min_confidence: float = Field(0.8, ge=0.0, le=1.0,
                                   description="UON stixels whose mean p(obstacle) is lower are dropped "
-                                              "(0 = the paper's argmax-only rule; 0.6 chosen on held-out training "
-                                              "frames, models/MODEL_CARD.md)")
+                                              "(0 = the paper's argmax-only rule; 0.8 chosen for the shipped model on "
+                                              "data/tune2048, rendered with training seeds and never trained on, "
+                                              "models/MODEL_CARD.md)")
     view: Literal["full", "bands"] = Field("full", description="full: the whole image at input_width; bands: the "
                                            "far band at the camera's resolution and the near band downsampled "
                                            "(services/common/bands.py), merged on the input grid")

@@ -61,3 +61,26 @@ def test_reports_nothing_on_an_empty_road(model):
     assert len(res.columns["u"]) == 0, (
         f"{len(res.columns['u'])} stixels on an empty road at "
         f"{list(zip(res.columns['u'].tolist(), res.columns['v_top'].tolist()))}")
+
+
+def _held_out_style(spec):
+    """The scene drawn by style B's generators (never used for training data)."""
+    spec.style = "B"
+    return spec
+
+
+def test_finds_a_30cm_box_at_15m_in_the_held_out_style(model):
+    # the previous model, trained on rendered style A only, put 89 false stixels on this road
+    box = dict(shape="box", distance_m=15.0, lateral_m=0.3, width_m=0.3, height_m=0.3, depth_m=0.3,
+               color=(0.45, 0.15, 0.6))
+    r = render(_held_out_style(simple_scene(obstacles=[box], seed=3)), CAM, noise_sigma=1.0, seed=3)
+    cls = classes_from_labels(r.labels)
+    res = run_uon(model, r.left, r.camera, CFG, r.disparity)
+    assert (_on(res.columns, cls == OBSTACLE) > 0.5).any(), "no UON stixel on the box in style B"
+    assert match_frame(res.columns, r.labels, r.instances, ignore_band_px(CAM.fx)).n_fp == 0
+
+
+def test_reports_nothing_on_an_empty_road_in_the_held_out_style(model):
+    r = render(_held_out_style(simple_scene(seed=13)), CAM, noise_sigma=1.0, seed=3)
+    res = run_uon(model, r.left, r.camera, CFG, r.disparity)
+    assert len(res.columns["u"]) == 0, f"{len(res.columns['u'])} stixels on an empty style-B road"

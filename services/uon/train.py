@@ -120,6 +120,65 @@ def _seed_all(seed: int) -> None:
     torch.manual_seed(seed)
 
 
+def _restore(net, optim, state: dict | None) -> dict:
+    """The run's state with every counter present; the network and optimiser restored from it."""
+    state = dict(state or {})
+    if "model" in state:
+        net.load_state_dict(state["model"])
+        optim.load_state_dict(state["optim"])
+    for key, value in (("epoch", 0), ("step", 0), ("elapsed_s", 0.0), ("history", []), ("best_score", -math.inf)):
+        state.setdefault(key, value)
+    return state
+
+
+def _train_epoch(net, optim, sampler: CropSampler, weights, device, opts: TrainOptions, state: dict,
+                 total_steps: int, budget_s: float | None) -> tuple[list[float], float]:
+    """One epoch of steps (fewer when the step or time budget runs out): its losses and the
+    schedule's progress (1.0 = the run is over)."""
+    losses: list[float] = []
+    progress = 0.0
+    t_epoch = time.monotonic()
+    bar = tqdm(range(opts.steps_per_epoch), desc=f"epoch {state['epoch'] + 1}/{opts.epochs}", unit="step",
+               disable=not opts.progress)
+    for _ in bar:
+        factor, progress = _lr_factor(state["step"], total_steps,
+                                      state["elapsed_s"] + time.monotonic() - t_epoch, budget_s, opts.warmup_steps)
+        if progress >= 1.0:
+            break
+        for g in optim.param_groups:
+            g["lr"] = opts.lr * factor
+        x, y = sampler.batch(opts.batch_size)
+        x, y = torch.from_numpy(x).to(device), torch.from_numpy(y).to(device)
+        loss = F.cross_entropy(net(x), y, weight=weights)
+        optim.zero_grad(set_to_none=True)
+        loss.backward()
+        optim.step()
+        losses.append(float(loss.detach()))
+        state["step"] += 1
+        bar.set_postfix(loss=f"{np.mean(losses[-20:]):.3f}", lr=f"{opts.lr * factor:.1e}")
+    state["elapsed_s"] += time.monotonic() - t_epoch
+    return losses, progress
+
+
+def _close_epoch(net, optim, state: dict, losses: list[float], metrics: dict) -> None:
+    """Record the epoch's figures in the state and whether its validation score is the best so far."""
+    entry = {"epoch": state["epoch"] + 1, "steps": state["step"],
+             "train_loss": float(np.mean(losses)) if losses else float("nan"),
+             "elapsed_min": round(state["elapsed_s"] / 60, 2), **metrics}
+    state["history"].append(entry)
+    log.info("epoch %d: %s", entry["epoch"], json.dumps({k: round(v, 4) if isinstance(v, float) else v
+                                                          for k, v in entry.items()}))
+    score = metrics.get("ap_obstacle_vs_free", float("nan"))
+    if not np.isfinite(score):
+        score = -entry["train_loss"]
+    state["improved"] = bool(score > state["best_score"])
+    if state["improved"]:
+        state["best_score"] = float(score)
+    state["epoch"] = entry["epoch"]
+    state["model"] = net.state_dict()
+    state["optim"] = optim.state_dict()
+
+
 def fit(train_frames: list[Frame], val_frames: list[Frame], opts: TrainOptions,
         state: dict | None = None, on_epoch=None) -> tuple[torch.nn.Module, dict]:
     """Train a fresh (or ``state``-restored) network; returns it and the run's state.
@@ -132,63 +191,22 @@ def fit(train_frames: list[Frame], val_frames: list[Frame], opts: TrainOptions,
     torch.set_num_threads(max(1, opts.threads))
     device = pick_device(opts.device)
     net = build(opts.arch, opts.width).to(device)
-    params = [p for p in net.parameters() if p.requires_grad]
-    optim = torch.optim.AdamW(params, lr=opts.lr, weight_decay=opts.weight_decay)
-    state = dict(state or {})
-    if "model" in state:
-        net.load_state_dict(state["model"])
-        optim.load_state_dict(state["optim"])
-    state.setdefault("epoch", 0)
-    state.setdefault("step", 0)
-    state.setdefault("elapsed_s", 0.0)
-    state.setdefault("history", [])
-    state.setdefault("best_score", -math.inf)
+    optim = torch.optim.AdamW([p for p in net.parameters() if p.requires_grad], lr=opts.lr,
+                              weight_decay=opts.weight_decay)
+    state = _restore(net, optim, state)
     weights = class_weights(opts.obstacle_weight).to(device)
     aug = Augment(scale_min=opts.scale_min, scale_max=opts.scale_max, p_obstacle=opts.p_obstacle)
     total_steps = opts.epochs * opts.steps_per_epoch
     budget_s = opts.max_minutes * 60 if opts.max_minutes else None
     progress = 0.0
     while state["epoch"] < opts.epochs and progress < 1.0:
-        epoch = state["epoch"]
         # one sampler per epoch, seeded by epoch: a resumed run draws the same crops
-        sampler = CropSampler(train_frames, (opts.crop_h, opts.crop_w), seed=opts.seed * 100003 + epoch, aug=aug)
+        sampler = CropSampler(train_frames, (opts.crop_h, opts.crop_w), seed=opts.seed * 100003 + state["epoch"],
+                              aug=aug)
         net.train()
-        losses = []
-        t_epoch = time.monotonic()
-        bar = tqdm(range(opts.steps_per_epoch), desc=f"epoch {epoch + 1}/{opts.epochs}", unit="step",
-                   disable=not opts.progress)
-        for _ in bar:
-            factor, progress = _lr_factor(state["step"], total_steps,
-                                          state["elapsed_s"] + time.monotonic() - t_epoch, budget_s, opts.warmup_steps)
-            if progress >= 1.0:
-                break
-            for g in optim.param_groups:
-                g["lr"] = opts.lr * factor
-            x, y = sampler.batch(opts.batch_size)
-            x, y = torch.from_numpy(x).to(device), torch.from_numpy(y).to(device)
-            loss = F.cross_entropy(net(x), y, weight=weights)
-            optim.zero_grad(set_to_none=True)
-            loss.backward()
-            optim.step()
-            losses.append(float(loss.detach()))
-            state["step"] += 1
-            bar.set_postfix(loss=f"{np.mean(losses[-20:]):.3f}", lr=f"{opts.lr * factor:.1e}")
-        state["elapsed_s"] += time.monotonic() - t_epoch
+        losses, progress = _train_epoch(net, optim, sampler, weights, device, opts, state, total_steps, budget_s)
         metrics = validate(net, val_frames, device, opts.stixel_width, opts.progress) if val_frames else {}
-        entry = {"epoch": epoch + 1, "steps": state["step"], "train_loss": float(np.mean(losses)) if losses else float("nan"),
-                 "elapsed_min": round(state["elapsed_s"] / 60, 2), **metrics}
-        state["history"].append(entry)
-        log.info("epoch %d: %s", epoch + 1, json.dumps({k: round(v, 4) if isinstance(v, float) else v
-                                                         for k, v in entry.items()}))
-        score = metrics.get("ap_obstacle_vs_free", float("nan"))
-        if not np.isfinite(score):
-            score = -entry["train_loss"]
-        state["improved"] = bool(score > state["best_score"])
-        if state["improved"]:
-            state["best_score"] = float(score)
-        state["epoch"] = epoch + 1
-        state["model"] = net.state_dict()
-        state["optim"] = optim.state_dict()
+        _close_epoch(net, optim, state, losses, metrics)
         if on_epoch is not None:
             on_epoch(net, state)
     return net, state

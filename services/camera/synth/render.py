@@ -136,10 +136,31 @@ def render(spec: SceneSpec, camera: CameraModel, *, noise_sigma: float = 1.5, su
         raise ValueError(f"noise_sigma must be >= 0, got {noise_sigma}")
     camera.check()
     world = World(spec)
+    rad_l, rad_r, (hit_l, hit_r) = _radiance_and_hits(world, camera, supersample)
+    (t_l, kind_l, _, _), (t_r, _, _, _) = hit_l, hit_r
+    finite = np.isfinite(t_l) & (kind_l != SKY)
+    disp = np.where(finite, camera.fx * camera.baseline_m / np.where(finite, t_l, 1.0), 0.0)
+    disp = np.where(visible_in_right(np.where(finite, t_l, np.inf), t_r, disp) & finite, disp, 0.0)
+    labels, instances = _label_images(world, spec, kind_l)
+
+    rng = np.random.default_rng(seed)
+    sens = spec.sensor
+    nl = rng.normal(0.0, noise_sigma, rad_l.shape) if noise_sigma > 0 else None
+    nr = rng.normal(0.0, noise_sigma, rad_l.shape) if noise_sigma > 0 else None
+    left = _tone(rad_l, sens.exposure, 1.0, 0.0, sens.gamma, nl)
+    right = _tone(rad_r, sens.exposure, sens.right_gain, sens.right_offset_dn, sens.gamma, nr)
+    disp = disp.astype(np.float32)
+    objects = _object_records(world, spec, camera, instances, disp, t_l)
+    return Rendered(left=left, right=right, disparity=disp, labels=labels, instances=instances,
+                    objects=objects, camera=camera, depth=np.where(finite, t_l, np.inf).astype(np.float32))
+
+
+def _radiance_and_hits(world: World, camera: CameraModel, supersample: int):
+    """Both cameras' radiance averaged over the s × s sub-pixel rays, and the pixel-centre ray
+    hits (the ground truth comes from those)."""
     R = camera_rotation(camera)
     o_left = np.array([0.0, camera.height_m, 0.0])
     o_right = o_left + R @ np.array([camera.baseline_m, 0.0, 0.0])
-
     rad_l = np.zeros((camera.height, camera.width, 3), np.float32)
     rad_r = np.zeros_like(rad_l)
     offsets = _offsets(supersample)
@@ -155,32 +176,27 @@ def render(spec: SceneSpec, camera: CameraModel, *, noise_sigma: float = 1.5, su
     rad_r /= len(offsets)
     if gt is None:  # even supersampling has no centre sample: cast the centre rays for the ground truth
         gt = (_View(camera, R, o_left, 0, 0).cast(world), _View(camera, R, o_right, 0, 0).cast(world))
+    return rad_l, rad_r, gt
 
-    (t_l, kind_l, _, _), (t_r, _, _, _) = gt
-    finite = np.isfinite(t_l) & (kind_l != SKY)
-    disp = np.where(finite, camera.fx * camera.baseline_m / np.where(finite, t_l, 1.0), 0.0)
-    disp = np.where(visible_in_right(np.where(finite, t_l, np.inf), t_r, disp) & finite, disp, 0.0)
 
-    labels = np.zeros(t_l.shape, np.uint8)
-    instances = np.zeros(t_l.shape, np.int32)
-    labels[kind_l == ROAD] = 1
+def _label_images(world: World, spec: SceneSpec, kind: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """labelIds (1 road, obstacle class ids) and instanceIds from what each left pixel-centre ray hit."""
+    labels = np.zeros(kind.shape, np.uint8)
+    instances = np.zeros(kind.shape, np.int32)
+    labels[kind == ROAD] = 1
     for i, prim in enumerate(world.prims):
         if prim.owner < 0:
             continue
-        m = kind_l == PRIM0 + i
+        m = kind == PRIM0 + i
         ob = spec.obstacles[prim.owner]
         labels[m] = ob.class_id
         instances[m] = instance_id(ob.class_id, prim.owner)
+    return labels, instances
 
-    rng = np.random.default_rng(seed)
-    sens = spec.sensor
-    shape = rad_l.shape
-    nl = rng.normal(0.0, noise_sigma, shape) if noise_sigma > 0 else None
-    nr = rng.normal(0.0, noise_sigma, shape) if noise_sigma > 0 else None
-    left = _tone(rad_l, sens.exposure, 1.0, 0.0, sens.gamma, nl)
-    right = _tone(rad_r, sens.exposure, sens.right_gain, sens.right_offset_dn, sens.gamma, nr)
-    disp = disp.astype(np.float32)
 
+def _object_records(world: World, spec: SceneSpec, camera: CameraModel, instances: np.ndarray,
+                    disp: np.ndarray, depth: np.ndarray) -> list[dict]:
+    """The objects JSON: each visible obstacle's specification and its measured ground truth."""
     from services.camera.laf import obstacle_ground_truth  # local: laf imports nothing from synth
 
     objects = []
@@ -197,11 +213,10 @@ def render(spec: SceneSpec, camera: CameraModel, *, noise_sigma: float = 1.5, su
             "yaw_rad": float(ob.yaw_rad), "color": [float(c) for c in ob.color],
             "bbox": list(g.bbox), "pixels": g.pixels, "height_px": g.height_px,
             "gt_distance_m": g.distance_m, "gt_height_m": g.height_m,
-            "min_depth_m": float(np.min(t_l[instances == iid])),
+            "min_depth_m": float(np.min(depth[instances == iid])),
             "base_m": [float(c) for c in world.ground_point(ob.distance_m, ob.lateral_m)],  # road frame x, y, z
         })
-    return Rendered(left=left, right=right, disparity=disp, labels=labels, instances=instances,
-                    objects=objects, camera=camera, depth=np.where(finite, t_l, np.inf).astype(np.float32))
+    return objects
 
 
 def instance_id(class_id: int, index: int) -> int:

@@ -86,13 +86,23 @@ def asphalt_albedo(world: World, p: np.ndarray, f: np.ndarray) -> tuple[np.ndarr
 
 def road_albedo(world: World, p: np.ndarray, f: np.ndarray) -> np.ndarray:
     """The style's road surface, then repairs, wet spots, lane lines and every MarkingSpec; (N, 3)."""
-    road = world.spec.road
-    seed = world.spec.seed
-    x, z = p[:, 0], p[:, 2]
-    s = world.lateral(x, z)
     alb, fine = style_of(world).road(world, p, f)
-
     # repairs and wet spots change the surface itself, paint goes on top
+    _surface_changes(world, p, f, alb)
+
+    def paint(idx, cov, color):
+        worn = np.clip(0.9 + 0.6 * fine[idx], 0.5, 1.1)[:, None]
+        alb[idx] = alb[idx] * (1 - cov[:, None]) + _rgb(color)[None, :] * worn * cov[:, None]
+
+    _lane_lines(world, p, f, paint)
+    _painted_markings(world, p, f, alb, paint)
+    return alb
+
+
+def _surface_changes(world: World, p: np.ndarray, f: np.ndarray, alb: np.ndarray) -> None:
+    """Patches (repaired asphalt) and wet spots blended into ``alb`` in place."""
+    road, seed = world.spec.road, world.spec.seed
+    x, z = p[:, 0], p[:, 2]
     for i, m in enumerate(world.spec.markings):
         if m.kind not in ("patch", "wet"):
             continue
@@ -112,11 +122,11 @@ def road_albedo(world: World, p: np.ndarray, f: np.ndarray) -> np.ndarray:
             new = alb[idx] * 0.45 + _rgb(road.asphalt)[None, :] * 0.12
         alb[idx] = alb[idx] * (1 - cov[:, None]) + new * cov[:, None]
 
-    def paint(idx, cov, color):
-        worn = np.clip(0.9 + 0.6 * fine[idx], 0.5, 1.1)[:, None]
-        alb[idx] = alb[idx] * (1 - cov[:, None]) + _rgb(color)[None, :] * worn * cov[:, None]
 
-    for ln in road.lanes:
+def _lane_lines(world: World, p: np.ndarray, f: np.ndarray, paint) -> None:
+    """The road's lane lines (solid or dashed) painted through ``paint(idx, coverage, colour)``."""
+    s, z = world.lateral(p[:, 0], p[:, 2]), p[:, 2]
+    for ln in world.spec.road.lanes:
         near = np.abs(s - ln.lateral_m) < ln.width_m + 2 * f
         idx = np.flatnonzero(near)
         if idx.size == 0:
@@ -126,7 +136,10 @@ def road_albedo(world: World, p: np.ndarray, f: np.ndarray) -> np.ndarray:
             cov = cov * tx.periodic_coverage(z[idx] - ln.phase_m, ln.dash_m, ln.dash_m + ln.gap_m, f[idx])
         paint(idx, cov * 0.95, ln.color)
 
-    for i, m in enumerate(world.spec.markings):
+
+def _painted_markings(world: World, p: np.ndarray, f: np.ndarray, alb: np.ndarray, paint) -> None:
+    """Rectangles, zebras, text, arrows (painted) and manhole covers (iron, into ``alb``)."""
+    for m in world.spec.markings:
         if m.kind in ("patch", "wet"):
             continue
         a, b = _local(world, p, m.distance_m, m.lateral_m, m.yaw_rad)
@@ -150,7 +163,6 @@ def road_albedo(world: World, p: np.ndarray, f: np.ndarray) -> np.ndarray:
             ring = 1.0 - 0.5 * np.clip(1.0 - np.abs(rho - 0.9 * r) / np.maximum(0.02, fi), 0, 1)
             iron = np.array([0.13, 0.12, 0.11], np.float32)[None, :] * (grid * ring)[:, None]
             alb[idx] = alb[idx] * (1 - cov[:, None]) + iron * cov[:, None]
-    return alb
 
 
 def flat_shadow(world: World, p: np.ndarray, f: np.ndarray) -> np.ndarray:

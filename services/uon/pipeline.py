@@ -106,8 +106,9 @@ def banded_probs(model: UonModel, left: np.ndarray, camera: CameraModel, cfg: Uo
     if (camera.width, camera.height) != (W, H):
         raise ValueError(f"camera is for {camera.width}x{camera.height}, image is {W}x{H}")
     b = band_layout(camera, cfg.split_m, far_scale=cfg.far_scale, near_scale=cfg.near_scale)
-    out = np.empty((3, H, W), np.float32)
-    out[:, : b.far.v0] = 0.0
+    # zeros, not empty: the far band's rows above the near band are blended as 0 · near + 1 · far,
+    # and 0 · (uninitialised NaN) would be NaN
+    out = np.zeros((3, H, W), np.float32)
     out[BACKGROUND, : b.far.v0] = 1.0
     _band_probs(model, img, b.near.v0, b.near.v1, b.near.scale, out[:, b.near.v0:])
     far = np.empty((3, b.far.rows, W), np.float32)

@@ -30,7 +30,8 @@ def _echo(url):
 def test_config_kill_restart_and_gateway_restart(router, procs, session, tmp_path):
     url = start_gateway(procs, router, tmp_path / "state")
     echo = procs.start("echo", "-m", "tests.common.echo_service", "--connect", router)
-    wait_for(lambda: any(i["up"] for i in _echo(url)), timeout=20, what="echo up in /status")
+    # up from its liveliness token; its pid comes with its first status message
+    wait_for(lambda: any(i["up"] and i.get("pid") for i in _echo(url)), timeout=20, what="echo up in /status")
 
     r = httpx.patch(url + "/config/echo", json={"gain": 4.0}, headers=AUTH, timeout=10)
     assert r.status_code == 200, r.text

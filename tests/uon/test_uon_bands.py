@@ -106,7 +106,7 @@ def test_heatmap_command_writes_p_obstacle_on_the_input_grid(oracle_model, tmp_p
         assert main(["heatmap", "--left", str(left), "--out", str(out), "--model", str(oracle_model),
                      "--set", "input_width=256", "--set", f'view="{view}"']) == 0
         p = np.load(out)
-        assert p.dtype == np.float32 and p.shape == (CAM.height, CAM.width)
+        assert p.dtype == np.float32 and p.shape == (CAM.height, CAM.width) and np.isfinite(p).all()
         assert p[205, 110] > 0.9 and p[170, 300] < 0.1
         # the same numbers the service's heat-map function gives
         model = load_checked(oracle_model, ["CPUExecutionProvider"], (1, 1))

@@ -1,8 +1,9 @@
 """`lostcargo up` as a measured subject: started on private ports, watched from the bus and over HTTP.
 
-For benches that need the whole running system (the gateway bench; the pipeline bench starts it
-the same way): a private hub endpoint, HTTP port and state dir, the synthetic camera with its
-scene cache where `lostcargo up` keeps it, and a bus listener recording when fused frames arrive.
+For benches that need the whole running system (the gateway and pipeline benches): a private hub
+endpoint, HTTP port and state dir, the camera's source (the synthetic camera with its scene cache
+where `lostcargo up` keeps it, or a Lost and Found folder), and a bus listener recording when fused
+frames arrive.
 """
 
 from __future__ import annotations
@@ -42,7 +43,7 @@ def process_cpu_s(pid: int) -> float:
 
 class UpProcess:
     def __init__(self, *, width: int = 1024, height: int = 512, rate_hz: float = 10.0, sets: tuple[str, ...] = (),
-                 start_timeout_s: float = 600.0):
+                 start_timeout_s: float = 600.0, source: str = "synth"):
         self.hub = f"tcp/127.0.0.1:{free_port()}"
         self.http_port = free_port()
         self.url = f"http://127.0.0.1:{self.http_port}"
@@ -51,7 +52,7 @@ class UpProcess:
         self.work = Path(tempfile.mkdtemp(prefix="lostcargo-bench-"))
         cache = state_dir() / "synth-cache"  # kept between runs: a second run starts at once
         self.cmd = [sys.executable, "-m", "services.cli", "--log-level", "WARNING", "up", "--hub", self.hub,
-                    "--http", f"127.0.0.1:{self.http_port}", "--state-dir", str(self.work),
+                    "--http", f"127.0.0.1:{self.http_port}", "--state-dir", str(self.work), "--source", source,
                     "--set", f"camera.synth_width={width}", "--set", f"camera.synth_height={height}",
                     "--set", f"camera.rate_hz={rate_hz}", "--set", f"camera.cache_dir={cache}",
                     "--set", f"camera.synth_frames={self.synth_frames}"]
@@ -85,8 +86,10 @@ class UpProcess:
             shutil.rmtree(self.work, ignore_errors=True)
 
     # ---- readiness ------------------------------------------------------------------------------------
-    def wait_ready(self) -> None:
-        """Until fused frames arrive on the bus and the camera's scene cache is complete."""
+    def wait_ready(self) -> int:
+        """Until fused frames arrive on the bus and the camera's source has every frame ready (the
+        synthetic renderer finished), so measurements see the system, not the renderer; returns the
+        frames the camera holds."""
         deadline = time.monotonic() + self.start_timeout_s
         while True:
             if self.proc.poll() is not None:
@@ -102,8 +105,9 @@ class UpProcess:
                     continue
             with self._lock:
                 fused = bool(self._fused)
-            if fused and self._camera_cached() >= self.synth_frames:
-                return
+            cached, done = self._camera_cache()
+            if fused and done:
+                return cached
             time.sleep(0.5)
 
     def _listen(self) -> None:
@@ -115,12 +119,15 @@ class UpProcess:
         with self._lock:
             self._fused.append(time.monotonic())
 
-    def _camera_cached(self) -> int:
+    def _camera_cache(self) -> tuple[int, bool]:
+        """(frames the camera holds, whether its source is complete) from its status in /status."""
         try:
             inst = [i for i in self.get_json("/status")["instances"] if i["service"] == "camera" and i["up"]]
         except OSError:
-            return 0
-        return max((int((i.get("extra") or {}).get("cached_frames", 0)) for i in inst), default=0)
+            return 0, False
+        extras = [i.get("extra") or {} for i in inst]
+        return (max((int(e.get("cached_frames", 0)) for e in extras), default=0),
+                any(bool(e.get("source_done")) for e in extras))
 
     # ---- measurements -------------------------------------------------------------------------------
     def fused_rate(self, window_s: float, start: float | None = None) -> float:

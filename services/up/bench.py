@@ -1,7 +1,8 @@
 """`lostcargo bench pipeline`: the whole system as `lostcargo up` runs it, measured from the outside.
 
-Starts `lostcargo up` (every process plus the gateway, on a private hub and HTTP port),
-waits for the first fused frame, then listens to ``camera.stereo`` and ``fusion.stixels`` for
+Starts `lostcargo up` (every process plus the gateway, on a private hub and HTTP port, through
+:class:`services.bench.up_process.UpProcess`), waits for the first fused frame and a complete camera
+source, then listens to every data stream, the status messages and the drop records for
 ``repeats`` windows of ``window_s`` seconds. Fused frames per second is the median over the windows;
 camera-to-fusion latency is the fused frame's arrival time minus its capture stamp (one host, one
 clock), percentiles over every frame of all windows.
@@ -12,16 +13,9 @@ from __future__ import annotations
 import collections
 import json
 import os
-import shutil
-import signal
-import socket
-import subprocess
 import sys
-import tempfile
 import threading
 import time
-import urllib.request
-from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
@@ -31,14 +25,8 @@ from proto import messages as m
 from proto import streams
 from proto.codec import decode_obj
 from proto.schema import decode
+from services.bench.up_process import UpProcess
 from services.common.bus import BusOptions, open_session
-from services.common.paths import state_dir
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 DATA_STREAMS = [name for name, st in streams.STREAMS.items() if st.message is not None and st.producer != "*"
@@ -111,79 +99,10 @@ class _Listener:
         except ProtoError:
             return None  # not ours to judge: the services count what they cannot decode
 
-    def camera_cache(self) -> tuple[int, bool] | None:
-        """(frames cached, rendering finished) from the camera's newest status, None before one came."""
-        with self.lock:
-            cams = [st for _, st in self.status if st.service == "camera"]
-        if not cams:
-            return None
-        extra = cams[-1].extra
-        return int(extra.get("cached_frames", 0)), bool(extra.get("source_done", False))
-
     def close(self) -> None:
         for s in self.subs:
             s.undeclare()
         self.session.close()
-
-
-def _get_json(url: str) -> dict:
-    with urllib.request.urlopen(url, timeout=5) as r:
-        return json.loads(r.read())
-
-
-def _up_command(hub: str, http: str, work: Path, width: int, height: int, rate_hz: float,
-                sets: tuple[str, ...], source: str = "synth") -> list[str]:
-    # the rendered scenes are kept where `lostcargo up` keeps them, so a second run starts at once
-    cache = state_dir() / "synth-cache"
-    cmd = [sys.executable, "-m", "services.cli", "--log-level", "WARNING", "up", "--hub", hub, "--http", http,
-           "--state-dir", str(work), "--source", source, "--set", f"camera.synth_width={width}",
-           "--set", f"camera.synth_height={height}", "--set", f"camera.rate_hz={rate_hz}",
-           "--set", f"camera.cache_dir={cache}"]
-    for item in sets:
-        cmd += ["--set", item]
-    return cmd
-
-
-def _first_fused(proc: subprocess.Popen, hub: str, log_path: Path, timeout_s: float) -> _Listener:
-    """A listener on ``hub`` once the first fused frame has arrived; an error if `up` exits first."""
-    deadline = time.monotonic() + timeout_s
-    listener = None
-    while True:
-        if proc.poll() is not None:
-            if listener is not None:
-                listener.close()
-            raise RuntimeError(f"lostcargo up exited with {proc.returncode}: {log_path.read_text()[-2000:]}")
-        try:
-            listener = listener or _Listener(hub)
-        except Exception:  # noqa: BLE001 - the hub is not up yet
-            time.sleep(0.5)
-            continue
-        with listener.lock:
-            if listener.fused:
-                return listener
-        if time.monotonic() > deadline:
-            listener.close()
-            raise RuntimeError(f"no fused frame within {timeout_s} s; see {log_path}")
-        time.sleep(0.5)
-
-
-def _cache_filled(proc: subprocess.Popen, listener: _Listener, timeout_s: float) -> int:
-    """Wait until the camera's source has every frame ready (the synthetic renderer finished), so
-    the windows measure the system, not the renderer; returns the frames cached."""
-    deadline = time.monotonic() + timeout_s
-    with tqdm(desc="camera cache", unit="frame") as bar:
-        while True:
-            state = listener.camera_cache()
-            if state is not None:
-                bar.n = state[0]
-                bar.refresh()
-                if state[1]:
-                    return state[0]
-            if proc.poll() is not None:
-                raise RuntimeError(f"lostcargo up exited with {proc.returncode} while the camera cache filled")
-            if time.monotonic() > deadline:
-                raise RuntimeError(f"the camera cache was not filled within {timeout_s} s")
-            time.sleep(0.5)
 
 
 def _windows(window_s: float, repeats: int) -> list[tuple[float, float]]:
@@ -194,15 +113,6 @@ def _windows(window_s: float, repeats: int) -> list[tuple[float, float]]:
         time.sleep(window_s)
         windows.append((t0, time.monotonic()))
     return windows
-
-
-def _stop(proc: subprocess.Popen) -> None:
-    proc.send_signal(signal.SIGTERM)
-    try:
-        proc.wait(timeout=30)
-    except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait()
 
 
 def _newest_before(status: list, t: float) -> dict[str, m.Status]:
@@ -287,28 +197,17 @@ def bench_pipeline(window_s: float = 10.0, repeats: int = 3, warmup_s: float = 5
     ``laf:DIR`` replays a folder); ``sets`` are more ``SERVICE.FIELD=JSON`` overrides for
     `lostcargo up` (e.g. another model file).
     """
-    hub = f"tcp/127.0.0.1:{_free_port()}"
-    http = f"127.0.0.1:{_free_port()}"
-    work = Path(tempfile.mkdtemp(prefix="lostcargo-bench-"))
-    log = open(work / "up.log", "wb")
-    proc = subprocess.Popen(_up_command(hub, http, work, width, height, rate_hz, sets, source), stdout=log,
-                            stderr=subprocess.STDOUT, start_new_session=True,
-                            env={**os.environ, "LOSTCARGO_API_TOKEN": "bench-" + "0" * 20})
-    listener = None
-    try:
-        listener = _first_fused(proc, hub, work / "up.log", start_timeout_s)
-        cached = _cache_filled(proc, listener, start_timeout_s)
-        time.sleep(warmup_s)
-        windows = _windows(window_s, repeats)
-        time.sleep(1.5)  # the windows' last frames finish and one more status round arrives
-        status = _get_json(f"http://{http}/status")
-    finally:
-        if listener is not None:
+    with UpProcess(width=width, height=height, rate_hz=rate_hz, sets=sets, start_timeout_s=start_timeout_s,
+                   source=source) as up:
+        cached = up.wait_ready()
+        listener = _Listener(up.hub)
+        try:
+            time.sleep(warmup_s)  # also: every process's status heard before the first window opens
+            windows = _windows(window_s, repeats)
+            time.sleep(1.5)  # the windows' last frames finish and one more status round arrives
+            status = up.get_json("/status")
+        finally:
             listener.close()
-        _stop(proc)
-        log.close()
-
-    shutil.rmtree(work, ignore_errors=True)  # kept only when the run failed, for its log
     with listener.lock:
         fused, camera = list(listener.fused), list(listener.camera)
         table = stage_table(list(listener.status), list(listener.bytes), list(listener.dropped), camera,

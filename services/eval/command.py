@@ -97,10 +97,10 @@ def make_detector(pipe, sink=None):
     from services.camera.sources import stereo_message
     from services.eval.runner import FrameResult, upsample_score
 
-    counter = iter(range(1 << 62))
+    frame_ids = itertools.count()
 
     def detect(frame):
-        r = pipe.run_frame(stereo_message(frame, next(counter), 0, ground_truth=False))
+        r = pipe.run_frame(stereo_message(frame, next(frame_ids), 0, ground_truth=False))
         if sink is not None:
             sink(stixel_record(r))
         score = r.obstacle_score()

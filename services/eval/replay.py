@@ -18,10 +18,8 @@ from proto import ProtoError
 from proto import messages as m
 from proto.schema import decode
 from services.camera.laf import FrameRef, LafFrame
-from services.common.stixels import make_columns
-from services.fusion import core
 from services.fusion.config import FusionConfig
-from services.fusion.frame import columns_of
+from services.fusion.pipeline import table_methods
 from services.uon.inference import dequantise
 
 OUTPUT_STREAMS = {"uon.stixels": "uon", "fpht.stixels": "fpht", "fusion.stixels": "fusion"}
@@ -74,10 +72,8 @@ def recorded_outputs(path) -> dict[tuple[str, int], RecordedOutputs]:
 
 
 def methods_of(outputs: RecordedOutputs, cfg: FusionConfig) -> dict[str, dict]:
-    """The evaluation's methods from recorded messages (AND and OR formed by the fusion's own code)."""
-    uon, fpht = (columns_of(outputs.stixels[k]) if k in outputs.stixels else make_columns(0) for k in ("uon", "fpht"))
-    return {"uon": uon, "fpht": fpht, "fusion-and": core.fuse_and(uon, fpht, cfg),
-            "fusion-or": core.fuse_or(uon, fpht, cfg), "fusion-prob": columns_of(outputs.stixels["fusion"])}
+    """The evaluation's methods from recorded messages, formed as the offline pipeline forms them."""
+    return table_methods(outputs.stixels.get("uon"), outputs.stixels.get("fpht"), outputs.stixels["fusion"], cfg)
 
 
 def replayed_frames(path) -> Iterator[tuple[m.StereoFrame, LafFrame]]:

@@ -121,11 +121,7 @@ class Pipeline:
                               methods=methods, timings_ms=t)
 
     def _methods(self, parts: dict, fused: Fused, missing: list[str]) -> dict[str, dict]:
-        empty = make_columns(0)
-        uon = columns_of(parts["uon"]) if "uon" in parts else empty
-        fpht = columns_of(parts["fpht"]) if "fpht" in parts else empty
-        methods = {"fpht": fpht, "uon": uon, "fusion-and": core.fuse_and(uon, fpht, self.fusion),
-                   "fusion-or": fused.candidates_or, "fusion-prob": columns_of(fused.message)}
+        methods = table_methods(parts.get("uon"), parts.get("fpht"), fused.message, self.fusion, fused.candidates_or)
         for name, vcfg in self.variants.items():
             methods[name] = columns_of(fuse(parts, missing, vcfg).message)
         return methods
@@ -136,6 +132,17 @@ class Pipeline:
         probs = None if heatmap is None else probs_at(dequantise(heatmap.probs), d.shape)
         cols = fn(frame.left, frame.right, d, disp.camera, probs)
         return scale_columns(cols, frame.camera.width / d.shape[1])
+
+
+def table_methods(uon: m.StixelFrame | None, fpht: m.StixelFrame | None, fused: m.StixelFrame, cfg: FusionConfig,
+                  candidates_or: dict | None = None) -> dict[str, dict]:
+    """Table I's methods of one frame from its published stixel messages (a channel that did not
+    publish counts as empty): the channels, AND and OR formed by the fusion's own code, and the
+    fused message. ``candidates_or``: the OR list when the fusion already formed it."""
+    u, f = (columns_of(x) if x is not None else make_columns(0) for x in (uon, fpht))
+    return {"fpht": f, "uon": u, "fusion-and": core.fuse_and(u, f, cfg),
+            "fusion-or": candidates_or if candidates_or is not None else core.fuse_or(u, f, cfg),
+            "fusion-prob": columns_of(fused)}
 
 
 def _timed(t: dict[str, float], name: str, fn: Callable, *args):

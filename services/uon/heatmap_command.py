@@ -64,15 +64,12 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from proto import messages as m
+    from services.fusion.detect_command import read_image
     from services.uon.inference import ModelLoadError
     from services.uon.labels import OBSTACLE
     from services.uon.step import UonStep
 
-    img = cv2.imread(str(args.left), cv2.IMREAD_UNCHANGED)
-    if img is None:
-        raise SystemExit(f"lostcargo heatmap: cannot read image {args.left}")
-    if img.ndim == 3:
-        img = cv2.cvtColor(img[:, :, :3], cv2.COLOR_BGR2RGB)
+    img = read_image(str(args.left))  # the same reader as `lostcargo detect`: RGB (or grey), 8 or 16 bit
     h, w = img.shape[:2]
     cfg = _config(args.set, args.model)
     camera = _camera(args.camera, w, h)

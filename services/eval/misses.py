@@ -78,14 +78,15 @@ class MissSheet:
         self.miss_tiles: list[np.ndarray] = []
         self.fp_tiles: list[np.ndarray] = []
 
-    def add(self, name: str, left: np.ndarray, truth: FrameTruth, objects, result) -> None:
-        """One frame: ``objects`` its GtObjects, ``result`` its FrameResult (label-image pixels)."""
+    def add(self, name: str, left: np.ndarray, truth: FrameTruth, objects, result,
+            matches: dict[str, FrameMatch], cand_match: FrameMatch | None) -> None:
+        """One frame: ``objects`` its GtObjects, ``result`` its FrameResult (label-image pixels),
+        ``matches`` each method's judgement and ``cand_match`` that of the candidates (None
+        without candidates), as the evaluation made them."""
         methods = result.methods
-        matches = {k: truth.match(methods[k]) for k in ("uon", "fpht", self.method) if k in methods}
         if self.method not in matches or "uon" not in matches or "fpht" not in matches:
             return
         cand = result.candidates
-        cand_match = truth.match(cand) if cand is not None else None
         for obj in objects:
             iid = obj.instance_id
             if iid in matches[self.method].detected or iid not in truth.instance_ids():

@@ -93,20 +93,21 @@ class Evaluation:
             raise KeyError(f"method(s) {missing} produced no result (have {sorted(result.methods)})")
         truth = FrameTruth(labels, instances, ignore_band_px(fx_px, self.metric.ignore_band_deg), self.metric)
         self.frames += 1
-        for name in self.methods:
-            match = truth.match(result.methods[name])
-            self.tallies[name].add(match, objects)
-            if name == "fpht":
-                self.fpht_prior.add(result.methods[name], match.tp, match.fp)
+        matches = {method: truth.match(result.methods[method]) for method in self.methods}
+        for method, match in matches.items():
+            self.tallies[method].add(match, objects)
+            if method == "fpht":
+                self.fpht_prior.add(result.methods[method], match.tp, match.fp)
+        cand_match = None
         if result.candidates is not None:
-            m = truth.match(result.candidates)
-            self.sweep.add(m, result.candidates["confidence"], objects)
+            cand_match = truth.match(result.candidates)
+            self.sweep.add(cand_match, result.candidates["confidence"], objects)
         if result.obstacle_score is not None:
             self.pixel.add(result.obstacle_score, labels)
         for k, v in (result.timings_ms or {}).items():
             self.timings.setdefault(k, []).append(v)
         if self.sheet is not None and left is not None:
-            self.sheet.add(name, left, truth, objects, result)
+            self.sheet.add(name, left, truth, objects, result, matches, cand_match)
 
     def metrics(self, dataset: str, split: str) -> dict:
         objects = self.tallies[self.methods[0]].objects if self.methods else 0

@@ -12,9 +12,16 @@ class FusionConfig(BaseModel):
 
     # correspondence of a UON and an FPHT stixel: intersection over the smaller area
     overlap_min: float = Field(0.5, ge=0.0, le=1.0, description="overlap for two stixels to correspond")
+    duplicates: Literal["fpht", "both"] = Field(
+        "fpht", description="corresponding UON and FPHT stixels: fpht = keep the FPHT one only (the paper); "
+                            "both = keep both as candidates (a tight UON stixel then survives beside a wide "
+                            "FPHT one that covers less than half obstacle)")
     # eqs. 1-2
     p_prior: float = Field(0.5, gt=0.0, lt=1.0, description="p_UOpr, prior probability of an obstacle stixel")
     p_thresh: float = Field(0.7, ge=0.0, le=1.0, description="fused confidence a stixel must reach to be reported")
+    uon_cue: Literal["nonfree", "obstacle"] = Field(
+        "nonfree", description="eq. 3: nonfree = p(obstacle) + p(background) (the paper); obstacle = p(obstacle) "
+                               "alone, so what UON calls background counts against an obstacle")
     # eq. 4 and the clustering prior multiplied onto it
     p_fpht_missing: float = Field(0.5, gt=0.0, lt=1.0, description="p(S_FPHT) where no FPHT stixel exists")
     fpht_prior_mode: Literal["multiply", "shrink"] = Field(

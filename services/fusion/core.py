@@ -6,7 +6,8 @@ map ``probs`` (3, H, W) and ``disparity`` (H, W) all refer to that grid.
 
 Correspondence: a UON and an FPHT stixel correspond when their intersection covers at least
 ``overlap_min`` of the smaller one (:func:`services.common.stixels.overlap_fraction`). On
-duplicates the FPHT stixel is kept (the paper's rule) and marked with both channels.
+duplicates the FPHT stixel is kept (the paper's rule) and marked with both channels; with
+``duplicates = "both"`` the UON stixel is kept beside it and each is scored on its own.
 
 Reading of the equations:
 
@@ -75,10 +76,11 @@ def fuse_and(uon: dict, fpht: dict, cfg: FusionConfig = FusionConfig()) -> dict:
 
 def fuse_or(uon: dict, fpht: dict, cfg: FusionConfig = FusionConfig()) -> dict:
     """All FPHT stixels (with the UON bit where a UON stixel corresponds) then the UON stixels
-    without an FPHT partner; confidence 1."""
+    without an FPHT partner (every UON stixel with ``duplicates="both"``); confidence 1."""
     u_hit, f_hit = correspondence(uon, fpht, cfg.overlap_min)
     f_bits = np.where(f_hit, CHANNEL_UON | CHANNEL_FPHT, CHANNEL_FPHT)
-    out = concat(_tagged(fpht, f_bits), _tagged(select(uon, ~u_hit), CHANNEL_UON))
+    kept_uon = uon if cfg.duplicates == "both" else select(uon, ~u_hit)
+    out = concat(_tagged(fpht, f_bits), _tagged(kept_uon, CHANNEL_UON))
     out["confidence"][:] = 1.0
     return out
 
@@ -146,8 +148,10 @@ def _check_grid(cols: dict, probs: np.ndarray | None, disparity: np.ndarray) -> 
         raise ValueError(f"{int(bad.sum())} stixels have width <= 0 or v_bottom < v_top")
 
 
-def p_uon(cols: dict, probs: np.ndarray) -> np.ndarray:
-    """Eq. 3: mean of p(obstacle) + p(background) over each stixel, (n,) float64.
+def p_uon(cols: dict, probs: np.ndarray, cue: str = "nonfree") -> np.ndarray:
+    """Eq. 3: mean of p(obstacle) + p(background) over each stixel, (n,) float64; with
+    ``cue="obstacle"`` the mean of p(obstacle) alone (a stixel on a car or a wall, which UON calls
+    background, then counts against an obstacle instead of for it).
 
     Args:
         cols: stixel columns on the grid of ``probs``.
@@ -158,7 +162,9 @@ def p_uon(cols: dict, probs: np.ndarray) -> np.ndarray:
     if count(cols) == 0:
         return np.zeros(0)
     rows, inside, u0, u1 = _rows_matrix(cols, probs.shape[1:])
-    nonfree = _row_sums(probs[1], rows, u0, u1) + _row_sums(probs[2], rows, u0, u1)
+    nonfree = _row_sums(probs[1], rows, u0, u1)
+    if cue == "nonfree":
+        nonfree = nonfree + _row_sums(probs[2], rows, u0, u1)
     if probs.dtype == np.uint8:  # the bus's quantised heat map, p · 255
         nonfree *= 1.0 / 255.0
     s = np.where(inside, nonfree, 0.0).sum(axis=1)
@@ -275,7 +281,7 @@ def score_candidates(cands: dict, probs: np.ndarray | None, disparity: np.ndarra
     n = count(cands)
     if n == 0:
         return cands
-    pu = p_uon(grid, probs) if probs is not None else np.full(n, 0.5)
+    pu = p_uon(grid, probs, cfg.uon_cue) if probs is not None else np.full(n, 0.5)
     pf = p_fpht(cands, cfg)
     pd = p_disp(grid, disparity, camera, cfg) if disparity is not None else np.full(n, 0.5)
     cands["p_uon"] = pu.astype(np.float32)

@@ -38,6 +38,15 @@ class TestCorrespondence:
         assert o["channels"].tolist() == [CHANNEL_UON | CHANNEL_FPHT, CHANNEL_FPHT, CHANNEL_UON]
         assert o["llr"].tolist() == [-3.0, -1.0, 0.0]  # FPHT fields survive
 
+    def test_duplicates_both_keeps_the_uon_stixel_beside_its_fpht_partner(self):
+        uon = cols((10, 4, 20, 29), (40, 4, 20, 29), channels=[CHANNEL_UON] * 2)
+        fpht = cols((11, 4, 20, 29), (70, 4, 10, 15), llr=[-3.0, -1.0], n_points=[20, 5])
+        o = core.fuse_or(uon, fpht, FusionConfig(duplicates="both"))
+        assert o["u"].tolist() == [11, 70, 10, 40]
+        assert o["channels"].tolist() == [CHANNEL_UON | CHANNEL_FPHT, CHANNEL_FPHT, CHANNEL_UON, CHANNEL_UON]
+        # AND does not change: it is the FPHT stixels with a partner
+        assert core.fuse_and(uon, fpht, FusionConfig(duplicates="both"))["u"].tolist() == [11]
+
     def test_overlap_exactly_at_the_threshold_corresponds(self):
         uon = cols((10, 4, 20, 29))
         fpht = cols((12, 4, 20, 29))  # 2 of 4 columns: 50 %
@@ -84,6 +93,13 @@ class TestCues:
         probs[1] = 0.25
         probs[2] = 0.25  # channels deliberately not summing to 1
         assert core.p_uon(cols((0, 4, 0, 3)), probs)[0] == pytest.approx(0.5)
+
+    def test_p_uon_obstacle_cue_counts_background_against_the_stixel(self):
+        probs = np.zeros((3, H, W), np.float32)
+        probs[0] = 1.0
+        probs[:, 20:25, 10:14] = np.reshape([0.0, 0.6, 0.4], (3, 1, 1))  # as above: 5 of 10 rows
+        p = core.p_uon(cols((10, 4, 20, 29)), probs, cue="obstacle")
+        assert p.tolist() == pytest.approx([0.3])
 
     def test_p_fpht_eq4_times_prior(self):
         c = cols((0, 4, 0, 9), (0, 4, 0, 9), (0, 4, 0, 9), llr=[-2.0, -2.0, 1.0], n_points=[10, 1000, 1000],

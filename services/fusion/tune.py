@@ -1,0 +1,184 @@
+"""Working point of the fusion from held-out rendered frames (never the test split).
+
+    python -m services.fusion.tune --data data/tune2048 --split train --gammas 16,40,160 \
+        --uon-confidences 0.6,0.8 [--variant NAME=JSON ...] [--fp-target 0.5] [--out tune.json]
+
+Per frame the stereo step and the UON heat map run once; FPHT runs once per γ and the UON
+stixels once per ``min_confidence``. Every (γ, UON confidence, fusion variant) is then fused from
+those messages exactly as the fusion node fuses them (:func:`services.fusion.frame.fuse`) and
+judged by the paper's metric. A variant is a set of :class:`FusionConfig` overrides (``paper`` =
+the defaults). For each combination the report gives FPHT, UON and Fusion-OR alone and the best
+Fusion-Prob detection rate whose false positives per frame stay at or below ``--fp-target`` (the
+threshold found exactly over the candidates' confidences), so the detector settings and the fusion
+are chosen together, by the figure Table I reports.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import sys
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class HeldOutFrame:
+    """One held-out frame's channel messages and its judged truth."""
+
+    truth: object  # services.eval.metric.FrameTruth
+    objects: list
+    parts: dict  # CAMERA_PART, disparity, heatmap
+    fpht: dict  # gamma -> StixelFrame
+    uon: dict  # min_confidence -> StixelFrame
+
+
+def collect(dataset, refs, gammas, confidences, stereo_cfg, uon_cfg, fpht_cfg, progress=None) -> list[HeldOutFrame]:
+    """Run the detector steps once per frame (FPHT per γ, UON stixels per confidence)."""
+    from proto import messages as m
+    from services.eval.metric import FrameTruth, ignore_band_px
+    from services.eval.runner import gt_objects
+    from services.fpht.step import fpht_step
+    from services.fusion.frame import CAMERA_PART
+    from services.stereo.step import StereoStep
+    from services.uon.step import UonStep
+
+    stereo = StereoStep(stereo_cfg)
+    uon_steps = {c: UonStep(uon_cfg.model_copy(update={"min_confidence": c})) for c in confidences}
+    first = next(iter(uon_steps.values()))
+    for step in uon_steps.values():
+        step.model = first.model  # one network: the confidence only changes the stixels
+    out = []
+    for i, ref in enumerate(refs):
+        f = dataset.load(ref)
+        frame = m.StereoFrame(header=m.Header(source=str(ref.name), frame_id=i, stamp_ns=0), camera=f.camera,
+                              left=f.left, right=f.right)
+        disp = stereo(frame)
+        heat = first.heatmap(frame)
+        out.append(HeldOutFrame(
+            truth=FrameTruth(f.labels, f.instances, ignore_band_px(f.camera.fx)), objects=gt_objects(f),
+            parts={CAMERA_PART: frame.__class__(header=frame.header, camera=frame.camera, left=f.left[:1, :1],
+                                                right=f.right[:1, :1]),
+                   "disparity": disp, "heatmap": heat.message},
+            fpht={g: fpht_step(frame, disp, fpht_cfg.model_copy(update={"gamma": g})) for g in gammas},
+            uon={c: step.stixels(heat, disp) for c, step in uon_steps.items()}))
+        if progress:
+            progress(i + 1)
+    return out
+
+
+def best_at(sweep, fp_target: float) -> dict:
+    """The lowest confidence threshold whose FP per frame is at most ``fp_target`` (exact: every
+    confidence that occurs is tried) and the figures there."""
+    best = np.asarray(sweep._obj_best, np.float64)
+    fps = [np.asarray(c, np.float64) for c in sweep._fp_conf]
+    allfp = np.sort(np.concatenate(fps)) if fps else np.zeros(0)
+    budget = int(np.floor(fp_target * sweep.frames + 1e-9))
+    # the threshold must lie above the (budget+1)-th highest FP confidence
+    t = np.nextafter(allfp[-budget - 1], np.inf) if allfp.size > budget else 0.0
+    row = sweep.curve([t])[0]
+    return {"p_thresh": float(t), "detection_rate": row["detection_rate"], "fp_per_frame": row["fp_per_frame"],
+            "frames_with_fp": row["frames_with_fp"]}
+
+
+def judge(frames: list[HeldOutFrame], gammas, confidences, variants: dict, fp_target: float) -> list[dict]:
+    from services.eval.tally import MethodTally, ThresholdSweep
+    from services.fusion.config import FusionConfig
+    from services.fusion.frame import columns_of, fuse
+
+    rows = []
+    for g, c in itertools.product(gammas, confidences):
+        alone = {k: MethodTally() for k in ("fpht", "uon", "fusion-or")}
+        sweeps = {name: ThresholdSweep() for name in variants}
+        for fr in frames:
+            parts = {**fr.parts, "fpht": fr.fpht[g], "uon": fr.uon[c]}
+            for name, over in variants.items():
+                fused = fuse(parts, [], FusionConfig(**over))
+                match = fr.truth.match(fused.candidates)
+                sweeps[name].add(match, fused.candidates["confidence"], fr.objects)
+                if name == next(iter(variants)):
+                    alone["fusion-or"].add(match, fr.objects)
+            alone["fpht"].add(fr.truth.match(columns_of(fr.fpht[g])), fr.objects)
+            alone["uon"].add(fr.truth.match(columns_of(fr.uon[c])), fr.objects)
+        summary = {k: {f: t.summary()[f] for f in ("detection_rate", "fp_per_frame", "frames_with_fp")}
+                   for k, t in alone.items()}
+        for name in variants:
+            rows.append({"gamma": g, "uon_min_confidence": c, "variant": name, **summary,
+                         "fusion-prob": best_at(sweeps[name], fp_target)})
+    return rows
+
+
+def _parse_variants(items: list[str], grid: str | None) -> dict:
+    """``paper`` (the defaults), the named variants, then every combination of ``grid``'s values
+    (a JSON object field -> list), named by its settings."""
+    out = {"paper": {}}
+    for s in items:
+        name, _, js = s.partition("=")
+        out[name] = json.loads(js)
+    if grid:
+        fields = json.loads(grid)
+        for values in itertools.product(*fields.values()):
+            over = dict(zip(fields, values))
+            out[",".join(f"{k}={v}" for k, v in over.items())] = over
+    return out
+
+
+def main(argv=None) -> int:
+    from tqdm import tqdm
+
+    from services.camera.laf import LafDataset
+    from services.fpht.config import FphtConfig
+    from services.stereo.config import StereoConfig
+    from services.uon.config import UonConfig
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", required=True)
+    ap.add_argument("--split", default="train")
+    ap.add_argument("--limit", type=int, default=1000)
+    ap.add_argument("--gammas", default="16,160")
+    ap.add_argument("--uon-confidences", default="0.8")
+    ap.add_argument("--variant", action="append", default=[], metavar="NAME=JSON",
+                    help="FusionConfig overrides tried beside the defaults ('paper')")
+    ap.add_argument("--grid", default=None, metavar="JSON",
+                    help='every combination of FusionConfig values, e.g. {"p_clip": [0.0001, 0.1]}')
+    ap.add_argument("--fp-target", type=float, default=0.5)
+    ap.add_argument("--out", default=None)
+    args = ap.parse_args(argv)
+    if args.split == "test":
+        print("refusing to tune on the test split", file=sys.stderr)
+        return 2
+    variants = _parse_variants(args.variant, args.grid)
+    from services.fusion.config import FusionConfig
+    for name, over in variants.items():
+        FusionConfig(**over)  # a bad override fails here, before the detectors run
+    gammas = [float(g) for g in args.gammas.split(",")]
+    confs = [float(c) for c in args.uon_confidences.split(",")]
+    ds = LafDataset(args.data, args.split)
+    refs = ds.frames()[: args.limit]
+    bar = tqdm(total=len(refs), desc="held-out frames", unit="frame")
+    frames = collect(ds, refs, gammas, confs, StereoConfig(), UonConfig(), FphtConfig(),
+                     progress=lambda n: bar.update(1))
+    bar.close()
+    rows = judge(frames, gammas, confs, variants, args.fp_target)
+    for r in rows:
+        p = r["fusion-prob"]
+        print(f"γ {r['gamma']:5.0f} uon≥{r['uon_min_confidence']:.2f} {r['variant']}: "
+              f"FPHT {100 * r['fpht']['detection_rate']:5.1f}/{r['fpht']['fp_per_frame']:.2f}  "
+              f"UON {100 * r['uon']['detection_rate']:5.1f}/{r['uon']['fp_per_frame']:.2f}  "
+              f"OR {100 * r['fusion-or']['detection_rate']:5.1f}/{r['fusion-or']['fp_per_frame']:.2f}  "
+              f"Prob {100 * p['detection_rate']:5.1f}/{p['fp_per_frame']:.2f} at p ≥ {p['p_thresh']:.4f}",
+              file=sys.stderr)
+    best = max(rows, key=lambda r: r["fusion-prob"]["detection_rate"])
+    doc = {"data": args.data, "split": args.split, "frames": len(frames), "fp_target": args.fp_target,
+           "variants": variants, "best": best, "rows": rows}
+    if args.out:
+        with open(args.out, "w") as fh:
+            json.dump(doc, fh, indent=1)
+    print(json.dumps({"frames": len(frames), "best": best}))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

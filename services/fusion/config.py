@@ -36,6 +36,13 @@ class FusionConfig(BaseModel):
     min_valid_disparity_rows: int = Field(2, ge=1, description="rows with a valid disparity needed for p(D); else 0.5")
     # numerical guard for the product in eq. 1 (no cue is allowed to be certain)
     p_clip: float = Field(1e-4, gt=0.0, lt=0.5, description="cues are clipped to [p_clip, 1 - p_clip]")
+    # driving corridor: the free space UON sees under a stixel's foot
+    corridor_free_min: float = Field(0.0, ge=0.0, le=1.0,
+                                     description="stixels whose foot rows have a mean p(free space) below this are "
+                                                 "off the driving corridor: reported apart from the obstacles "
+                                                 "(0 = no corridor)")
+    corridor_rows: int = Field(3, ge=1, le=64, description="rows under the foot that decide the corridor, on the "
+                                                           "disparity's grid")
     # node: join of the four inputs by frame_id
     deadline_ms: float = Field(600.0, gt=0.0, le=10_000.0, description="wait for missing inputs, ms after the first (FPHT runs after SGM: at 250 ms 97 % of frames were degraded on 2 cores)")
     max_pending_frames: int = Field(32, ge=1, le=1024, description="frames held open at once; older ones are closed")

@@ -172,6 +172,30 @@ def p_uon(cols: dict, probs: np.ndarray, cue: str = "nonfree") -> np.ndarray:
     return np.where(area > 0, s / np.maximum(area, 1), 0.5)
 
 
+def foot_free_share(cols: dict, probs: np.ndarray, rows_below: int) -> np.ndarray:
+    """Mean p(free space) of the ``rows_below`` rows under each stixel's foot, same columns, (n,).
+
+    Lost cargo lies on the road, so the road shows right under it; a stixel on a car, a wall or
+    the verge stands on something else. Stixels whose foot is the image's last row get 1 (nothing
+    below to contradict them).
+    """
+    _check_grid(cols, probs, probs[0])
+    n = count(cols)
+    if n == 0:
+        return np.zeros(0)
+    h = probs.shape[1]
+    below = dict(cols)
+    below["v_top"] = np.minimum(cols["v_bottom"].astype(np.int64) + 1, h - 1)
+    below["v_bottom"] = np.minimum(cols["v_bottom"].astype(np.int64) + rows_below, h - 1)
+    rows, inside, u0, u1 = _rows_matrix(below, probs.shape[1:])
+    inside &= (cols["v_bottom"] < h - 1)[:, None]
+    free = _row_sums(probs[0], rows, u0, u1)
+    if probs.dtype == np.uint8:
+        free *= 1.0 / 255.0
+    area = inside.sum(axis=1) * (u1 - u0)
+    return np.where(area > 0, np.where(inside, free, 0.0).sum(axis=1) / np.maximum(area, 1), 1.0)
+
+
 def fpht_prior(n_points, height_m, cfg: FusionConfig = FusionConfig()) -> np.ndarray:
     """Clustering prior of an FPHT stixel: σ((n - n₀)/s_n) · σ((h - h₀)/s_h), each 0.5 at its turning point."""
     return (_sigmoid((np.asarray(n_points, np.float64) - cfg.prior_points_turn) / cfg.prior_points_scale)

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from proto import messages as m
-from services.common.stixels import FIELDS, make_columns, scale_columns
+from services.common.stixels import FIELDS, make_columns, scale_columns, select
 from services.fusion import core
 from services.fusion.config import FusionConfig
 from services.uon.inference import probs_at
@@ -60,6 +60,8 @@ class Fused:
     message: m.StixelFrame  # producer "fusion", method "prob": the candidates above p_thresh
     candidates_or: dict  # the OR list (paper §III-C), before any cue
     candidates: dict  # the OR list with p_uon, p_fpht, p_disp and the fused confidence
+    in_corridor: np.ndarray  # (n,) bool per candidate: its foot stands on free space (all True without a corridor)
+    off_corridor: dict  # candidates above p_thresh whose foot is not on free space (reported apart)
 
 
 def fuse(parts: dict, missing: list[str], cfg: FusionConfig) -> Fused:
@@ -81,13 +83,18 @@ def fuse(parts: dict, missing: list[str], cfg: FusionConfig) -> Fused:
     scale = (in_w / grid_w) if (in_w and grid_w) else 1.0
     grid = scale_columns(cands, 1.0 / scale) if scale != 1.0 else cands
     scored = core.score_candidates(cands, probs, disparity, camera, cfg, grid_cols=grid)
-    kept = core.above_threshold(scored, cfg.p_thresh)
+    in_corridor = np.ones(len(scored["u"]), bool)
+    if cfg.corridor_free_min > 0 and probs is not None:
+        in_corridor = core.foot_free_share(grid, probs, cfg.corridor_rows) >= cfg.corridor_free_min
+    reported = scored["confidence"] >= cfg.p_thresh
+    kept = select(scored, reported & in_corridor)
     sw = max((parts[k].stixel_width for k in ("fpht", "uon") if k in parts), default=0)
     valid = header.valid and all(p.header.valid for p in parts.values())
     out_header = m.Header(source=header.source, frame_id=header.frame_id, stamp_ns=header.stamp_ns, valid=valid)
     message = m.StixelFrame.from_columns(out_header, "fusion", sw, kept, method="prob", degraded=bool(missing),
                                          missing=[PARTS[p] for p in missing])
-    return Fused(message=message, candidates_or=cands, candidates=scored)
+    return Fused(message=message, candidates_or=cands, candidates=scored, in_corridor=in_corridor,
+                 off_corridor=select(scored, reported & ~in_corridor))
 
 
 def _cue_inputs(parts: dict):

@@ -84,6 +84,7 @@ def best_at(sweep, fp_target: float) -> dict:
 
 
 def judge(frames: list[HeldOutFrame], gammas, confidences, variants: dict, fp_target: float) -> list[dict]:
+    from services.common.stixels import select
     from services.eval.tally import MethodTally, ThresholdSweep
     from services.fusion.config import FusionConfig
     from services.fusion.frame import columns_of, fuse
@@ -96,10 +97,10 @@ def judge(frames: list[HeldOutFrame], gammas, confidences, variants: dict, fp_ta
             parts = {**fr.parts, "fpht": fr.fpht[g], "uon": fr.uon[c]}
             for name, over in variants.items():
                 fused = fuse(parts, [], FusionConfig(**over))
-                match = fr.truth.match(fused.candidates)
-                sweeps[name].add(match, fused.candidates["confidence"], fr.objects)
                 if name == next(iter(variants)):
-                    alone["fusion-or"].add(match, fr.objects)
+                    alone["fusion-or"].add(fr.truth.match(fused.candidates_or), fr.objects)
+                lane = select(fused.candidates, fused.in_corridor)  # off-corridor ones are reported apart
+                sweeps[name].add(fr.truth.match(lane), lane["confidence"], fr.objects)
             alone["fpht"].add(fr.truth.match(columns_of(fr.fpht[g])), fr.objects)
             alone["uon"].add(fr.truth.match(columns_of(fr.uon[c])), fr.objects)
         summary = {k: {f: t.summary()[f] for f in ("detection_rate", "fp_per_frame", "frames_with_fp")}

@@ -101,6 +101,14 @@ class TestCues:
         p = core.p_uon(cols((10, 4, 20, 29)), probs, cue="obstacle")
         assert p.tolist() == pytest.approx([0.3])
 
+    def test_foot_free_share_reads_the_rows_under_the_stixel(self):
+        probs = np.zeros((3, H, W), np.float32)
+        probs[2] = 1.0  # background everywhere ...
+        probs[:, 30:33, 10:14] = np.reshape([1.0, 0.0, 0.0], (3, 1, 1))  # ... but road under stixel 0
+        c = cols((10, 4, 20, 29), (50, 4, 20, 29), (60, 4, 30, H - 1))
+        share = core.foot_free_share(c, probs, rows_below=3)
+        assert share.tolist() == pytest.approx([1.0, 0.0, 1.0])  # the last one stands on the image edge
+
     def test_p_fpht_eq4_times_prior(self):
         c = cols((0, 4, 0, 9), (0, 4, 0, 9), (0, 4, 0, 9), llr=[-2.0, -2.0, 1.0], n_points=[10, 1000, 1000],
                  height_m=[0.10, 5.0, 5.0], channels=[CHANNEL_FPHT] * 3)

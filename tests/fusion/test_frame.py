@@ -54,6 +54,19 @@ class TestFuseParts:
         assert out.p_disp[0] == pytest.approx(1 / (1 + np.exp(-0.5)), abs=1e-3)
         assert out.confidence[0] >= 0.7
 
+    def test_corridor_reports_a_stixel_off_the_free_space_apart(self):
+        parts = messages()
+        probs = np.zeros((3, 40, 100), np.float32)
+        probs[0] = 1.0
+        probs[:, 20:30, 10:14] = np.reshape([0.05, 0.9, 0.05], (3, 1, 1))
+        probs[:, 30:, 10:14] = np.reshape([0.0, 0.0, 1.0], (3, 1, 1))  # the obstacle stands on the verge
+        parts["heatmap"] = m.HeatMap(header=header(), probs=(probs * 255).round().astype(np.uint8), input_width=IN_W)
+        fused = fuse(parts, [], FusionConfig(corridor_free_min=0.5, p_thresh=0.0))
+        assert fused.off_corridor["u"].tolist() == [20]  # reported apart, not dropped
+        assert fused.message.u.tolist() == [120]  # the road alarm stands on free space
+        assert fused.in_corridor.tolist() == [False, True]
+        assert fuse(parts, [], FusionConfig(p_thresh=0.0)).message.u.tolist() == [20, 120]  # no corridor
+
     def test_missing_fpht_is_fused_from_the_rest_and_marked(self):
         parts = messages()
         del parts["fpht"]

@@ -26,19 +26,33 @@ import numpy as np
 
 @dataclass
 class HeldOutFrame:
-    """One held-out frame's channel messages and its judged truth."""
+    """One held-out frame's channel messages and its ground truth."""
 
-    truth: object  # services.eval.metric.FrameTruth
+    labels: np.ndarray
+    instances: np.ndarray
+    band_px: float  # the metric's ignore band
     objects: list
     parts: dict  # CAMERA_PART, disparity, heatmap
     fpht: dict  # gamma -> StixelFrame
     uon: dict  # min_confidence -> StixelFrame
 
+    @property
+    def truth(self):
+        """The label images prepared for judging, built once (not stored in a cache file)."""
+        from services.eval.metric import FrameTruth
+
+        if "_truth" not in self.__dict__:
+            self.__dict__["_truth"] = FrameTruth(self.labels, self.instances, self.band_px)
+        return self.__dict__["_truth"]
+
+    def __getstate__(self):
+        return {k: v for k, v in self.__dict__.items() if k != "_truth"}
+
 
 def collect(dataset, refs, gammas, confidences, stereo_cfg, uon_cfg, fpht_cfg, progress=None) -> list[HeldOutFrame]:
     """Run the detector steps once per frame (FPHT per γ, UON stixels per confidence)."""
     from proto import messages as m
-    from services.eval.metric import FrameTruth, ignore_band_px
+    from services.eval.metric import ignore_band_px
     from services.eval.runner import gt_objects
     from services.fpht.step import fpht_step
     from services.fusion.frame import CAMERA_PART
@@ -58,7 +72,7 @@ def collect(dataset, refs, gammas, confidences, stereo_cfg, uon_cfg, fpht_cfg, p
         disp = stereo(frame)
         heat = first.heatmap(frame)
         out.append(HeldOutFrame(
-            truth=FrameTruth(f.labels, f.instances, ignore_band_px(f.camera.fx)), objects=gt_objects(f),
+            labels=f.labels, instances=f.instances, band_px=ignore_band_px(f.camera.fx), objects=gt_objects(f),
             parts={CAMERA_PART: frame.__class__(header=frame.header, camera=frame.camera, left=f.left[:1, :1],
                                                 right=f.right[:1, :1]),
                    "disparity": disp, "heatmap": heat.message},
@@ -126,7 +140,12 @@ def _parse_variants(items: list[str], grid: str | None) -> dict:
     return out
 
 
-def main(argv=None) -> int:
+def _frames(args, gammas, confs) -> list[HeldOutFrame]:
+    """The detector outputs of the held-out frames, from ``--cache`` when it holds the same
+    frames, γs and confidences (the detectors then do not run again)."""
+    import pickle
+    from pathlib import Path
+
     from tqdm import tqdm
 
     from services.camera.laf import LafDataset
@@ -134,6 +153,28 @@ def main(argv=None) -> int:
     from services.stereo.config import StereoConfig
     from services.uon.config import UonConfig
 
+    ds = LafDataset(args.data, args.split)
+    refs = ds.frames()[: args.limit]
+    key = {"data": str(Path(args.data).resolve()), "split": args.split, "frames": [str(r.name) for r in refs],
+           "gammas": gammas, "confidences": confs}
+    cache = Path(args.cache) if args.cache else None
+    if cache is not None and cache.exists():
+        with open(cache, "rb") as fh:
+            stored = pickle.load(fh)
+        if stored["key"] == key:
+            return stored["frames"]
+        print(f"{cache} holds other frames or settings; running the detectors again", file=sys.stderr)
+    bar = tqdm(total=len(refs), desc="held-out frames", unit="frame")
+    frames = collect(ds, refs, gammas, confs, StereoConfig(), UonConfig(), FphtConfig(),
+                     progress=lambda n: bar.update(1))
+    bar.close()
+    if cache is not None:
+        with open(cache, "wb") as fh:
+            pickle.dump({"key": key, "frames": frames}, fh)
+    return frames
+
+
+def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", required=True)
     ap.add_argument("--split", default="train")
@@ -146,6 +187,8 @@ def main(argv=None) -> int:
                     help='every combination of FusionConfig values, e.g. {"p_clip": [0.0001, 0.1]}')
     ap.add_argument("--fp-target", type=float, default=0.5)
     ap.add_argument("--out", default=None)
+    ap.add_argument("--cache", default=None, metavar="FILE",
+                    help="keep the detector outputs here and reuse them (variants then cost seconds)")
     args = ap.parse_args(argv)
     if args.split == "test":
         print("refusing to tune on the test split", file=sys.stderr)
@@ -156,12 +199,7 @@ def main(argv=None) -> int:
         FusionConfig(**over)  # a bad override fails here, before the detectors run
     gammas = [float(g) for g in args.gammas.split(",")]
     confs = [float(c) for c in args.uon_confidences.split(",")]
-    ds = LafDataset(args.data, args.split)
-    refs = ds.frames()[: args.limit]
-    bar = tqdm(total=len(refs), desc="held-out frames", unit="frame")
-    frames = collect(ds, refs, gammas, confs, StereoConfig(), UonConfig(), FphtConfig(),
-                     progress=lambda n: bar.update(1))
-    bar.close()
+    frames = _frames(args, gammas, confs)
     rows = judge(frames, gammas, confs, variants, args.fp_target)
     for r in rows:
         p = r["fusion-prob"]

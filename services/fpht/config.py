@@ -38,6 +38,9 @@ class FphtConfig(BaseModel):
     interleave: bool = Field(True, description="test odd grid columns only beside even-column candidates "
                                                "(about half the work; see detector.evaluate_patches)")
     presmooth_sigma_px: float = Field(1.0, ge=0, le=4, description="Gaussian blur of both images before matching, px")
+    compiled: bool = Field(True, description="run the hypothesis sweeps with the numba kernels (services/fpht/"
+                                             "kernels.py); False: the vectorised numpy code (same values to "
+                                             "float32 rounding, slower)")
     second_stage: bool = Field(True, description="run the 1/4 px second stage on candidate patches")
     refine_margin: float | None = Field(
         4.0, ge=0, le=1e6,

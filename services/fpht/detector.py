@@ -16,6 +16,7 @@ import numpy as np
 from proto.messages import CHANNEL_FPHT, CameraModel
 from services.common.geometry import depth_m, horizon_row, metric_height_m, road_disparity, road_slant
 from services.common.stixels import make_columns
+from services.fpht import kernels
 from services.fpht.clusters import label_clusters
 from services.fpht.config import FphtConfig
 from services.fpht.hypotheses import Grid, PatchStats, integral_sums, make_grid, patch_statistics, prepare
@@ -23,21 +24,32 @@ from services.fpht.visibility import hidden_share, tall_surface_mask
 from services.stereo.sgm import pair_to_grey, resize_to
 
 
-def initial_disparity(disparity: np.ndarray, grid: Grid, camera: CameraModel, min_valid: float) -> np.ndarray:
-    """(Gi, Gj) px: mean valid SGM disparity inside each patch, the flat road's where too few are valid."""
-    P = grid.size
+def _valid_sums(disparity: np.ndarray, grid: Grid, compiled: bool) -> tuple[np.ndarray, np.ndarray]:
+    """(Gi, Gj) float32 sums of the valid (> 0) disparities in each patch and their number."""
+    if compiled:
+        return kernels.disparity_sums(np.ascontiguousarray(disparity, np.float32), grid.v_s.astype(np.int64),
+                                      grid.u_s.astype(np.int64), grid.size)
     top = int(grid.v_s.min(initial=0))
     d = disparity[top:]
     valid = d > 0
     dsum = integral_sums(cv2.integral(np.where(valid, d, 0.0).astype(np.float32), sdepth=cv2.CV_64F), grid, top)
-    n = integral_sums(cv2.integral(valid.astype(np.uint8)), grid, top)
+    return dsum, integral_sums(cv2.integral(valid.astype(np.uint8)), grid, top)
+
+
+def initial_disparity(disparity: np.ndarray, grid: Grid, camera: CameraModel, min_valid: float,
+                      compiled: bool = True) -> np.ndarray:
+    """(Gi, Gj) px: mean valid SGM disparity inside each patch, the flat road's where too few are valid."""
+    P = grid.size
+    dsum, n = _valid_sums(disparity, grid, compiled)
     road = np.maximum(road_disparity(grid.v_c, camera), 0.0).astype(np.float32)[:, None]
     ok = n >= max(min_valid * P * P, 1.0)
     return np.where(ok, dsum / np.maximum(n, 1), road).astype(np.float32)
 
 
-def sgm_valid_share(disparity: np.ndarray, grid: Grid) -> np.ndarray:
+def sgm_valid_share(disparity: np.ndarray, grid: Grid, compiled: bool = True) -> np.ndarray:
     """(Gi, Gj): share of each patch where SGM has a value (its left-right check passed)."""
+    if compiled:
+        return _valid_sums(disparity, grid, True)[1] / float(grid.size ** 2)
     top = int(grid.v_s.min(initial=0))
     return integral_sums(cv2.integral((disparity[top:] > 0).astype(np.uint8)), grid, top) / float(grid.size ** 2)
 
@@ -107,7 +119,7 @@ def evaluate_patches(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
     h, w = disparity.shape
     first, last = search_rows(camera, cfg)
     grid = make_grid(h, w, first, cfg.patch_size_px, cfg.stride_v_px, cfg.stride_u_px, last)
-    alpha0 = initial_disparity(disparity, grid, camera, cfg.init_valid_fraction)
+    alpha0 = initial_disparity(disparity, grid, camera, cfg.init_valid_fraction, cfg.compiled)
     if len(grid.v_s) == 0 or len(grid.u_s) == 0:
         return grid, _empty_stats(grid, alpha0)
     prepared = prepare(left, right, int(grid.v_s.min()), presmooth_sigma=cfg.presmooth_sigma_px,
@@ -115,7 +127,7 @@ def evaluate_patches(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
                        sigma_min=cfg.noise_sigma_min)
     kw = dict(radius=cfg.sweep_radius_px, radius_free=cfg.sweep_radius_free_px, min_texture_snr=cfg.min_texture_snr,
               model_sigma_px=cfg.model_sigma_px, fine_step=cfg.fine_step_px, fine_half=cfg.fine_half_steps,
-              refine_above=_refine_above(cfg), prepared=prepared,
+              refine_above=_refine_above(cfg), prepared=prepared, compiled=cfg.compiled,
               free_slants=inclined_slants(camera, np.deg2rad(cfg.free_inclination_max_deg),
                                           cfg.free_inclination_samples))
     slant = cfg.slant_scale * road_slant(camera)
@@ -337,16 +349,23 @@ def detect_grid(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, came
     if cfg.min_sgm_valid_share > 0:
         # where SGM's left-right check fails the right camera mostly sees something else
         # (occlusion beside a nearer surface): two bad fits, no decision
-        points &= sgm_valid_share(disparity, grid) >= cfg.min_sgm_valid_share
+        points &= sgm_valid_share(disparity, grid, cfg.compiled) >= cfg.min_sgm_valid_share
     untestable = np.zeros(grid.shape, bool)
     if cfg.visibility:
         road_d = np.maximum(road_disparity(np.arange(disparity.shape[0]), camera), 0.0)
-        occluder = None
-        if cfg.tall_occluders_only:
-            occluder = tall_surface_mask(disparity, camera.fy / (camera.fx * camera.baseline_m),
-                                         cfg.max_obstacle_height_m, cfg.fit_tol_px, cfg.fit_tol_rel)
-        untestable = stats.valid & (hidden_share(disparity, road_d, grid, cfg.visibility_tol_px, occluder)
-                                    > cfg.max_hidden_share)
+        fy_over_fb = camera.fy / (camera.fx * camera.baseline_m)
+        if cfg.compiled:
+            hidden = kernels.hidden_share(
+                np.ascontiguousarray(disparity, np.float32), road_d.astype(np.float32), grid.v_s.astype(np.int64),
+                grid.u_s.astype(np.int64), grid.size, cfg.visibility_tol_px, cfg.tall_occluders_only,
+                cfg.max_obstacle_height_m * fy_over_fb, cfg.fit_tol_px, cfg.fit_tol_rel)
+        else:
+            occluder = None
+            if cfg.tall_occluders_only:
+                occluder = tall_surface_mask(disparity, fy_over_fb, cfg.max_obstacle_height_m, cfg.fit_tol_px,
+                                             cfg.fit_tol_rel)
+            hidden = hidden_share(disparity, road_d, grid, cfg.visibility_tol_px, occluder)
+        untestable = stats.valid & (hidden > cfg.max_hidden_share)
         points &= ~untestable
     cols = stixels_from_points(points, stats, grid, camera, cfg, disparity.shape, disparity)
     diag = Diagnostics(patches=int(grid.shape[0] * grid.shape[1]), tested=int(stats.valid.sum()),

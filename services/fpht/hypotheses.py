@@ -24,6 +24,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from services.fpht import kernels
+
 INTERPOLATIONS = ("linear", "cubic")
 
 
@@ -365,12 +367,26 @@ def _refine_selected(stack, grid: Grid, lc, energy, ssd: dict, alpha: dict, sel,
     alpha["f"][ii, jj], ssd["f"][ii, jj] = best_a, best_v
 
 
+def _refine_selected_compiled(left, stack, grid: Grid, ssd: dict, alpha: dict, sel, slant: float, free_slants,
+                              fine_step: float, fine_half: int) -> None:
+    """:func:`_refine_selected` with the compiled kernel (services.fpht.kernels.fine_stage)."""
+    ii, jj = sel
+    a_f0 = alpha["f"][ii, jj]
+    slants = [np.full(len(ii), slant, np.float32)] if free_slants is None else free_slants(a_f0)
+    a_o, v_o, a_f, v_f = kernels.fine_stage(
+        left, stack.images, stack.row0, grid.v_s[ii].astype(np.int64), grid.u_s[jj].astype(np.int64), grid.size,
+        np.ascontiguousarray(alpha["o"][ii, jj], np.float32), np.ascontiguousarray(a_f0, np.float32),
+        np.ascontiguousarray(np.stack(slants), np.float32), float(fine_step), int(fine_half))
+    alpha["o"][ii, jj], ssd["o"][ii, jj] = a_o, v_o
+    alpha["f"][ii, jj], ssd["f"][ii, jj] = a_f, v_f
+
+
 def patch_statistics(left: np.ndarray, right: np.ndarray, grid: Grid, alpha0: np.ndarray, slant: float,
                      *, radius: int = 2, radius_free: int | None = None, sigma: float | None = None, sigma_min: float = 1.0,
                      min_texture_snr: float = 1.0, interpolation: str = "cubic",
                      phases: int = 8, model_sigma_px: float = 0.0, refine_above: float | None = None,
                      fine_step: float = 0.25, fine_half: int = 2, free_slants=None, presmooth_sigma: float = 0.0,
-                     prepared: "Prepared | None" = None) -> PatchStats:
+                     prepared: "Prepared | None" = None, compiled: bool = True) -> PatchStats:
     """Both hypotheses and the GLRT statistic for every patch of ``grid``.
 
     Args:
@@ -396,6 +412,8 @@ def patch_statistics(left: np.ndarray, right: np.ndarray, grid: Grid, alpha0: np
             best fit counts. None: only ``slant``.
         prepared: the output of :func:`prepare` for these images, to share it between grids
             (then presmooth_sigma, phases, interpolation, sigma and sigma_min are its own).
+        compiled: run the sweeps with the numba kernels (services.fpht.kernels), one patch at a
+            time; False runs the vectorised numpy code. Both give the same values to float32 rounding.
     """
     if left.shape != right.shape or left.ndim != 2:
         raise ValueError(f"left {left.shape} and right {right.shape} must be equal (h, w) images")
@@ -408,23 +426,35 @@ def patch_statistics(left: np.ndarray, right: np.ndarray, grid: Grid, alpha0: np
         raise ValueError("the grid starts above the rows the prepared images cover")
     left, stack, sigma = prepared.left, prepared.stack, prepared.sigma
     P = grid.size
-    lp = left_patches(left, grid)
-    mean = np.einsum("apbq->ab", lp) / float(P * P)
-    lc = lp - mean[:, None, :, None]
-    energy = np.einsum("apbq,apbq->ab", lc, lc)
     radius_free = radius if radius_free is None else radius_free
-    ssd, alpha, inside_all = _coarse_sweep(stack, grid, lc, energy, alpha0, slant, radius, radius_free)
+    sig2 = np.float32(sigma * sigma)
+    compiled = compiled and P == kernels.PATCH
+    if compiled:
+        lc = None
+        v_s, u_s = np.ascontiguousarray(grid.v_s, np.int64), np.ascontiguousarray(grid.u_s, np.int64)
+        ssd_f, ssd_o, a_f, a_o, inside_all, energy = kernels.coarse_sweep(
+            left, stack.images, stack.row0, v_s, u_s, P, np.ascontiguousarray(alpha0, np.float32), float(slant),
+            radius, radius_free, np.float32(min_texture_snr * sig2))
+        ssd, alpha = {"f": ssd_f, "o": ssd_o}, {"f": a_f, "o": a_o}
+    else:
+        lp = left_patches(left, grid)
+        mean = np.einsum("apbq->ab", lp) / float(P * P)
+        lc = lp - mean[:, None, :, None]
+        energy = np.einsum("apbq,apbq->ab", lc, lc)
+        ssd, alpha, inside_all = _coarse_sweep(stack, grid, lc, energy, alpha0, slant, radius, radius_free)
     # residual variance per pixel: sensor noise of both images plus the intensity error a
     # disparity model error of model_sigma_px causes on this patch's horizontal gradients
     grad2 = integral_sums(prepared.grad2_integral, grid, stack.row0) / float(P * P)
-    sig2 = np.float32(sigma * sigma)
     sigma_r2 = 2.0 * sig2 + model_sigma_px ** 2 * grad2
     textured = energy / (P * P) >= min_texture_snr * sig2
     valid = inside_all & textured
     t = (ssd["f"] - ssd["o"]) / sigma_r2
     sel = valid if refine_above is None else valid & (t > refine_above)
     ii, jj = np.nonzero(sel)
-    if len(ii):
+    if len(ii) and compiled:
+        _refine_selected_compiled(left, stack, grid, ssd, alpha, (ii, jj), slant, free_slants, fine_step, fine_half)
+        t = (ssd["f"] - ssd["o"]) / sigma_r2
+    elif len(ii):
         _refine_selected(stack, grid, lc, energy, ssd, alpha, (ii, jj), slant, free_slants, fine_step, fine_half)
         t = (ssd["f"] - ssd["o"]) / sigma_r2
     t = np.where(valid, t, 0.0).astype(np.float32)

@@ -1,0 +1,345 @@
+"""The hypothesis tests of :mod:`services.fpht.hypotheses`, compiled with numba, one patch at a time.
+
+Same model, same sampling and the same float32 steps as the vectorised numpy code: the right
+image is read from the phase stack (one run of samples per patch row, at the nearest 1/Q px),
+each window's residual is the gain/offset-free SSD 2‖L_c‖²(1 − ρ), and a parabola through the
+best 1 px step and its neighbours gives the minimum. The numpy code sums with numpy's float32
+reductions; here sums are accumulated in float64 and rounded to float32 where numpy's are
+float32, so values agree to float32 rounding (tests/fpht/test_kernels.py compares both).
+
+A patch's work stays in cache (a few hundred samples) instead of the (Gi, P, Gj, P + 2K)
+mosaics of the numpy path, and nothing is gathered twice.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+_F32 = np.float32
+PATCH = 8  # the patch side the kernels are compiled for (a constant: the loops unroll)
+
+
+@numba.njit(cache=True, inline="always")
+def _phase_index(x_start, Q, w, length):
+    """(phase, first column) of a run starting at x_start (float32), as PhaseStack.runs."""
+    q = np.float32(math.floor(np.float32(x_start * np.float32(Q)) + np.float32(0.5)))
+    x0 = np.float32(math.floor(q / np.float32(Q)))
+    phase = int(q - x0 * np.float32(Q))
+    x = int(x0)
+    if x < 0:
+        x = 0
+    if x > w - length:
+        x = w - length
+    return phase, x
+
+
+# the sums below may be reassociated (float64 accumulators of float32 values: the order changes
+# nothing at float32 precision) so that LLVM vectorises them
+_SUMS = {"reassoc", "nsz"}
+
+
+@numba.njit(cache=True, fastmath=_SUMS, inline="always")
+def _cross(lc, strip, k, P):
+    """Σ lc[p, q] · strip[p, k + q] in float64."""
+    cr = 0.0
+    for p in range(PATCH):
+        for q in range(PATCH):
+            cr += np.float64(lc[p, q]) * np.float64(strip[p, k + q])
+    return cr
+
+
+@numba.njit(cache=True, fastmath=_SUMS, inline="always")
+def _total(a):
+    """Σ of a 2-D float32 array in float64."""
+    s = 0.0
+    for p in range(a.shape[0]):
+        for q in range(a.shape[1]):
+            s += a[p, q]
+    return s
+
+
+@numba.njit(cache=True, fastmath=_SUMS, inline="always")
+def _centred_moments(win, mean, lc):
+    """(Σ lc·(win − mean), Σ (win − mean)²) in float64, the centred samples rounded to float32."""
+    cr = 0.0
+    s2 = 0.0
+    for p in range(win.shape[0]):
+        for q in range(win.shape[1]):
+            s = np.float32(win[p, q] - mean)
+            cr += np.float64(lc[p, q]) * np.float64(s)
+            s2 += np.float64(s) * np.float64(s)
+    return cr, s2
+
+
+@numba.njit(cache=True, fastmath=_SUMS, inline="always")
+def _energy(lc):
+    e = 0.0
+    for p in range(lc.shape[0]):
+        for q in range(lc.shape[1]):
+            e += np.float64(lc[p, q]) * np.float64(lc[p, q])
+    return e
+
+
+@numba.njit(cache=True, inline="always")
+def _left_patch(left, v, u, P, lc):
+    """Zero-mean left patch into lc (P, P) float32; returns ‖lc‖² (float32)."""
+    P = PATCH
+    patch = left[v:v + P, u:u + P]
+    mean = np.float32(np.float32(_total(patch)) / np.float32(P * P))
+    for p in range(P):
+        for q in range(P):
+            lc[p, q] = np.float32(patch[p, q] - mean)
+    return np.float32(_energy(lc))
+
+
+@numba.njit(cache=True, inline="always")
+def _parabola(cost, n):
+    """refine_minimum for one patch: (position as float index, minimum value), float32."""
+    k = 0
+    for i in range(1, n):
+        if cost[i] < cost[k]:
+            k = i
+    kc = min(max(k, 1), n - 2)
+    c0, cm, cp = cost[kc], cost[kc - 1], cost[kc + 1]
+    curv = np.float32(np.float32(cm - np.float32(2.0) * c0) + cp)
+    best = cost[k]
+    interior = k >= 1 and k <= n - 2 and curv > 1e-12
+    if not interior:
+        return np.float32(k), best
+    delta = np.float32(np.float32(np.float32(0.5) * np.float32(cm - cp)) / curv)
+    delta = min(max(delta, np.float32(-0.5)), np.float32(0.5))
+    vmin = np.float32(c0 - np.float32(np.float32(np.float32(0.25) * np.float32(cm - cp)) * delta))
+    return np.float32(np.float64(kc) + np.float64(delta)), min(vmin, best)
+
+
+@numba.njit(cache=True)
+def _sweep_one(images, row0, v, u, lc, energy, norm_l, alpha0, slant, K, strip, colsum, colsq, cost):
+    """The 1 px sweep of one hypothesis for one patch: (α, minimal SSD, strips inside the image)."""
+    Q, h, w = images.shape
+    P = PATCH
+    L = P + 2 * K
+    c = np.float32((P - 1) / 2.0)
+    for p in range(P):
+        # numpy: a float64 slant times the float32 row offset, rounded to float32
+        sl = np.float32(np.float64(slant) * np.float64(np.float32(np.float32(p) - c)))
+        x_start = np.float32(np.float32(np.float32(np.float32(u) - np.float32(K)) - alpha0) - sl)
+        phase, x = _phase_index(x_start, Q, w, L)
+        r = v + p - row0
+        for m in range(L):
+            strip[p, m] = images[phase, r, x + m]
+    st = strip[:, :L]
+    smean = np.float32(np.float32(_total(st)) / np.float32(P * L))
+    for m in range(L):
+        colsum[m] = 0.0
+        colsq[m] = 0.0
+    for p in range(P):
+        for m in range(L):
+            s = np.float32(strip[p, m] - smean)
+            strip[p, m] = s
+            colsum[m] += s
+            colsq[m] += np.float64(s) * np.float64(s)
+    for m in range(L):
+        colsum[m] = np.float64(np.float32(colsum[m]))
+        colsq[m] = np.float64(np.float32(colsq[m]))
+    n = float(P * P)
+    s1 = 0.0
+    s2 = 0.0
+    for m in range(P):
+        s1 += colsum[m]
+        s2 += colsq[m]
+    for k in range(2 * K + 1):
+        if k > 0:
+            s1 = s1 + colsum[k + P - 1] - colsum[k - 1]
+            s2 = s2 + colsq[k + P - 1] - colsq[k - 1]
+        cross = np.float32(_cross(lc, strip, k, P))
+        var_w = max(s2 - s1 * s1 / n, 0.0)
+        denom = np.float64(norm_l) * math.sqrt(var_w)
+        rho = cross / max(denom, 1e-12) if denom > 1e-6 else 0.0
+        rho32 = np.float32(min(max(rho, -1.0), 1.0))
+        cost[k] = np.float32(np.float32(np.float32(2.0) * energy) * np.float32(np.float32(1.0) - rho32))
+    pos, vmin = _parabola(cost, 2 * K + 1)
+    return np.float32(np.float32(alpha0 + np.float32(K)) - pos), vmin
+
+
+@numba.njit(cache=True, inline="always")
+def _inside(u, alpha0, slant, K, P, w):
+    """Whether every strip sample of the hypothesis lies inside the right image (right_strips)."""
+    spread = abs(np.float64(slant)) * np.float64((P - 1) / 2.0)
+    lo = np.float64(u - K) - np.float64(alpha0) - spread
+    hi = np.float64(u + P + K - 1) - np.float64(alpha0) + spread
+    return lo >= 1 and hi <= w - 3
+
+
+@numba.njit(cache=True)
+def coarse_sweep(left, images, row0, v_s, u_s, P, alpha0, slant, K_o, K_f, texture_min):
+    """Both hypotheses' 1 px sweeps on every patch of a grid, one patch after the other.
+
+    Patches that cannot be tested (left variance per pixel below ``texture_min``, or a strip
+    leaving the right image) are not swept: their SSDs are 0 and their α the initial one.
+    Returns (Gi, Gj) arrays: ssd_f, ssd_o, alpha_f, alpha_o (float32), inside (bool), energy
+    (float32, ‖L_c‖²).
+    """
+    Gi, Gj = v_s.shape[0], u_s.shape[0]
+    w = images.shape[2]
+    ssd_f = np.zeros((Gi, Gj), np.float32)
+    ssd_o = np.zeros((Gi, Gj), np.float32)
+    alpha_f = np.empty((Gi, Gj), np.float32)
+    alpha_o = np.empty((Gi, Gj), np.float32)
+    energy = np.empty((Gi, Gj), np.float32)
+    inside = np.empty((Gi, Gj), np.bool_)
+    K = max(K_o, K_f)
+    for i in range(Gi):
+        lc = np.empty((PATCH, PATCH), np.float32)
+        strip = np.empty((PATCH, PATCH + 2 * K), np.float32)
+        colsum = np.empty(PATCH + 2 * K, np.float64)
+        colsq = np.empty(PATCH + 2 * K, np.float64)
+        cost = np.empty(2 * K + 1, np.float32)
+        v = v_s[i]
+        for j in range(Gj):
+            u = u_s[j]
+            e = _left_patch(left, v, u, P, lc)
+            a0 = alpha0[i, j]
+            energy[i, j] = e
+            ins = _inside(u, a0, slant, K_f, P, w) and _inside(u, a0, 0.0, K_o, P, w)
+            inside[i, j] = ins
+            alpha_f[i, j], alpha_o[i, j] = a0, a0
+            if not ins or np.float32(e / np.float32(P * P)) < texture_min:
+                continue
+            norm_l = np.float32(math.sqrt(e))
+            alpha_f[i, j], ssd_f[i, j] = _sweep_one(images, row0, v, u, lc, e, norm_l, a0, np.float64(slant), K_f,
+                                                    strip, colsum, colsq, cost)
+            alpha_o[i, j], ssd_o[i, j] = _sweep_one(images, row0, v, u, lc, e, norm_l, a0, 0.0, K_o, strip,
+                                                    colsum, colsq, cost)
+    return ssd_f, ssd_o, alpha_f, alpha_o, inside, energy
+
+
+@numba.njit(cache=True)
+def _fine_one(images, row0, v, u, lc, energy, norm_l, alpha, slant, step, half, win, cost):
+    """fine_search for one patch and one slant: (refined α, minimum SSD), float32."""
+    Q, h, w = images.shape
+    P = PATCH
+    c = np.float32((P - 1) / 2.0)
+    for jj in range(2 * half + 1):
+        j = jj - half
+        a = np.float32(alpha + np.float32(j * step))
+        for p in range(P):
+            sl = np.float32(slant * np.float32(np.float32(p) - c))
+            x_start = np.float32(np.float64(u) - np.float64(a) - np.float64(sl))
+            phase, x = _phase_index(x_start, Q, w, P)
+            r = v + p - row0
+            for q in range(P):
+                win[p, q] = images[phase, r, x + q]
+        wmean = np.float32(np.float32(_total(win)) / np.float32(P * P))
+        cr, s2 = _centred_moments(win, wmean, lc)
+        denom = np.float32(norm_l * np.float32(math.sqrt(max(np.float32(s2), np.float32(0.0)))))
+        rho = np.float32(np.float32(cr) / max(denom, np.float32(1e-12))) if denom > 1e-6 else np.float32(0.0)
+        rho = min(max(rho, np.float32(-1.0)), np.float32(1.0))
+        cost[jj] = np.float32(np.float32(np.float32(2.0) * energy) * np.float32(np.float32(1.0) - rho))
+    pos, vmin = _parabola(cost, 2 * half + 1)
+    return np.float32(alpha + np.float32(np.float32(pos - np.float32(half)) * np.float32(step))), vmin
+
+
+@numba.njit(cache=True)
+def fine_stage(left, images, row0, v_s, u_s, P, alpha_o, alpha_f, slants, step, half):
+    """The second stage of both hypotheses for N listed patches (top-left corners v_s, u_s).
+
+    slants: (S, N) float32 free-space slants per patch; H_f keeps the first of the best fits.
+    Returns (N,) arrays α_o, SSD_o, α_f, SSD_f (float32).
+    """
+    N = v_s.shape[0]
+    S = slants.shape[0]
+    out_ao = np.empty(N, np.float32)
+    out_so = np.empty(N, np.float32)
+    out_af = np.empty(N, np.float32)
+    out_sf = np.empty(N, np.float32)
+    for n in range(N):
+        lc = np.empty((PATCH, PATCH), np.float32)
+        win = np.empty((PATCH, PATCH), np.float32)
+        cost = np.empty(2 * half + 1, np.float32)
+        v, u = v_s[n], u_s[n]
+        e = _left_patch(left, v, u, P, lc)
+        norm_l = np.float32(math.sqrt(e))
+        out_ao[n], out_so[n] = _fine_one(images, row0, v, u, lc, e, norm_l, alpha_o[n], np.float32(0.0), step,
+                                         half, win, cost)
+        best_a, best_v = _fine_one(images, row0, v, u, lc, e, norm_l, alpha_f[n], slants[0, n], step, half, win,
+                                   cost)
+        for s in range(1, S):
+            a, val = _fine_one(images, row0, v, u, lc, e, norm_l, alpha_f[n], slants[s, n], step, half, win, cost)
+            if val < best_v:
+                best_a, best_v = a, val
+        out_af[n], out_sf[n] = best_a, best_v
+    return out_ao, out_so, out_af, out_sf
+
+
+@numba.njit(cache=True)
+def hidden_share(disparity, road_d, v_s, u_s, P, tol_px, tall_only, up_per_px, fit_tol_px, fit_tol_rel):
+    """visibility.hidden_share (with visibility.tall_surface_mask as the occluders when
+    ``tall_only``) on the grid's rows only, the same float32 steps: (Gi, Gj) float64.
+
+    up_per_px = max_height_m · fy / (fx·B): rows of max_height_m per px of disparity.
+    """
+    h, w = disparity.shape
+    Gi, Gj = v_s.shape[0], u_s.shape[0]
+    out = np.zeros((Gi, Gj), np.float64)
+    if Gi == 0 or Gj == 0:
+        return out
+    r0 = v_s[0]
+    r1 = v_s[0]
+    for i in range(Gi):
+        r0 = min(r0, v_s[i])
+        r1 = max(r1, v_s[i] + P)
+    occ = np.empty((r1 - r0, Gj), np.float32)
+    suffix = np.empty(w + 1, np.float32)
+    k = np.float32(up_per_px)
+    tol_a, tol_r = np.float32(fit_tol_px), np.float32(fit_tol_rel)
+    for r in range(r0, r1):
+        suffix[w] = np.inf
+        for u in range(w - 1, -1, -1):
+            d = disparity[r, u]
+            ok = d > 0
+            if ok and tall_only:
+                up = int(np.rint(np.float32(k * d)))
+                ra = min(max(r - up, 0), h - 1)
+                ok = up > 0 and abs(np.float32(disparity[ra, u] - d)) <= np.float32(tol_a + np.float32(tol_r * d))
+            x = np.float32(np.float32(u) - d) if ok else np.float32(np.inf)
+            suffix[u] = min(suffix[u + 1], x)
+        for j in range(Gj):
+            occ[r - r0, j] = suffix[min(u_s[j] + P, w)]
+    tol = np.float32(tol_px)
+    for i in range(Gi):
+        for j in range(Gj):
+            s = 0.0
+            for p in range(P):
+                r = v_s[i] + p
+                o = occ[r - r0, j]
+                fh = math.floor(np.float64(np.float32(np.float32(o + tol) + road_d[r])) - np.float64(u_s[j])) + 1.0
+                if not math.isfinite(fh):
+                    fh = float(P)
+                s += P - min(max(fh, 0.0), float(P))
+            out[i, j] = s / float(P * P)
+    return out
+
+
+@numba.njit(cache=True)
+def disparity_sums(disparity, v_s, u_s, P):
+    """Per patch: the sum of its valid (> 0) disparities and their number, (Gi, Gj) float32 each,
+    as detector.initial_disparity and sgm_valid_share take them from integral images."""
+    Gi, Gj = v_s.shape[0], u_s.shape[0]
+    total = np.empty((Gi, Gj), np.float32)
+    count = np.empty((Gi, Gj), np.float32)
+    for i in range(Gi):
+        for j in range(Gj):
+            s = 0.0
+            n = 0
+            for p in range(P):
+                for q in range(P):
+                    d = disparity[v_s[i] + p, u_s[j] + q]
+                    if d > 0:
+                        s += d
+                        n += 1
+            total[i, j] = np.float32(s)
+            count[i, j] = np.float32(n)
+    return total, count

@@ -1,0 +1,83 @@
+"""The compiled kernels (services.fpht.kernels) against the vectorised numpy code they replace."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from services.common.geometry import horizon_row, road_disparity, road_slant
+from services.fpht.config import FphtConfig
+from services.fpht.detector import (detect_grid, initial_disparity, inclined_slants, prepare_images,
+                                    sgm_valid_share)
+from services.fpht.hypotheses import make_grid, patch_statistics, prepare
+from services.fpht import kernels
+from services.fpht.visibility import hidden_share, tall_surface_mask
+from tests.fpht import scenes
+
+
+@pytest.fixture(scope="module")
+def box():
+    r = scenes.scene("box")
+    disp, cam = scenes.sgm("box")
+    gl, gr = prepare_images(r.left, r.right, disp.shape)
+    grid = make_grid(*disp.shape, horizon_row(cam) + 2, 8, 4, 4)
+    return gl, gr, disp, cam, grid
+
+
+@pytest.mark.parametrize("radius", [1, 2])
+def test_patch_statistics_compiled_equal_numpy(box, radius):
+    gl, gr, disp, cam, grid = box
+    a0 = initial_disparity(disp, grid, cam, 0.3, compiled=False)
+    prepared = prepare(gl, gr, int(grid.v_s.min()), presmooth_sigma=1.0)
+    kw = dict(radius=radius, radius_free=1, model_sigma_px=0.2, refine_above=4.0, prepared=prepared,
+              free_slants=inclined_slants(cam, np.deg2rad(2.0), 3))
+    ref = patch_statistics(gl, gr, grid, a0, road_slant(cam), compiled=False, **kw)
+    got = patch_statistics(gl, gr, grid, a0, road_slant(cam), compiled=True, **kw)
+    assert np.array_equal(got.valid, ref.valid) and ref.valid.sum() > 1000
+    assert np.allclose(got.energy, ref.energy, rtol=1e-5)
+    v = ref.valid
+    # the same values to float32 rounding: ρ is float32, so 1 − ρ (and T) carry ~1e-7·‖L_c‖² of noise;
+    # a near tie at the edge of a sweep may flip which sample the parabola starts from on a few patches
+    dt = np.abs(got.t[v] - ref.t[v])
+    assert np.mean(dt <= 1e-2 + 1e-4 * np.abs(ref.t[v])) > 0.999
+    for name in ("alpha_o", "alpha_f"):
+        da = np.abs(getattr(got, name)[v] - getattr(ref, name)[v])
+        assert np.mean(da <= 1e-3) > 0.999, name
+    assert np.abs(ref.t).max() > 50  # not trivially zero
+
+
+def test_patch_statistics_compiled_only_for_its_patch_size(box):
+    gl, gr, disp, cam, _ = box
+    grid = make_grid(*disp.shape, horizon_row(cam) + 2, 6, 3, 3)
+    a0 = initial_disparity(disp, grid, cam, 0.3)
+    kw = dict(radius=1, presmooth_sigma=1.0, refine_above=4.0)
+    a = patch_statistics(gl, gr, grid, a0, road_slant(cam), compiled=True, **kw)
+    b = patch_statistics(gl, gr, grid, a0, road_slant(cam), compiled=False, **kw)
+    assert np.array_equal(a.t, b.t)  # 6 px patches run the numpy code either way
+
+
+def test_visibility_and_sgm_sums_compiled_equal_numpy(box):
+    _, _, disp, cam, grid = box
+    fy_over_fb = cam.fy / (cam.fx * cam.baseline_m)
+    road_d = np.maximum(road_disparity(np.arange(disp.shape[0]), cam), 0.0)
+    for tall in (True, False):
+        occ = tall_surface_mask(disp, fy_over_fb, 0.6, 0.5, 0.02) if tall else None
+        ref = hidden_share(disp, road_d, grid, 1.0, occ)
+        got = kernels.hidden_share(disp, road_d.astype(np.float32), grid.v_s.astype(np.int64),
+                                   grid.u_s.astype(np.int64), grid.size, 1.0, tall, 0.6 * fy_over_fb, 0.5, 0.02)
+        assert np.array_equal(got, ref)
+    assert (ref > 0).any()
+    assert np.array_equal(initial_disparity(disp, grid, cam, 0.3, compiled=True),
+                          initial_disparity(disp, grid, cam, 0.3, compiled=False))
+    assert np.array_equal(sgm_valid_share(disp, grid, compiled=True), sgm_valid_share(disp, grid, compiled=False))
+
+
+def test_detect_grid_compiled_equal_numpy(box):
+    gl, gr, disp, cam, _ = box
+    cfg = FphtConfig(gamma=16.0)
+    a, da = detect_grid(gl, gr, disp, cam, cfg)
+    b, db = detect_grid(gl, gr, disp, cam, cfg.model_copy(update={"compiled": False}))
+    assert len(a["u"]) > 0 and da == db
+    for k in ("u", "width", "v_top", "v_bottom", "n_points"):
+        assert np.array_equal(a[k], b[k]), k
+    assert np.allclose(a["disparity"], b["disparity"], rtol=1e-4)

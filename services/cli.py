@@ -29,6 +29,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "foxglove": ("services.record.foxglove_command", "serve the live bus to the Foxglove app (WebSocket)"),
     "certs": ("services.deploy.certs_command", "make a CA and per-node TLS certificates for a test fleet"),
     "heatmap": ("services.uon.heatmap_command", "UON p(obstacle) of one left image as float32 .npy (the service's code path)"),
+    "quantize": ("services.uon.quantize", "int8 copy of the UON model (onnxruntime) and its float-vs-int8 figures"),
     "import-data": ("services.uon.import_data", "convert a local copy of a road dataset (CamVid) into the training layout"),
 }
 

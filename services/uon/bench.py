@@ -8,7 +8,7 @@ import numpy as np
 
 from proto.messages import CameraModel
 from services.common.geometry import LAF_CAMERA_2048, road_disparity
-from services.uon.config import PAPER_STIXELS
+from services.uon.config import FLOAT_MODEL, INT8_MODEL, PAPER_STIXELS
 
 
 def _median_ms(fn, repetitions: int, warmup: int = 2) -> tuple[float, float]:
@@ -62,6 +62,7 @@ def bench_uon(model_path: str | None = None, repetitions: int = 20, width: int =
     n_stixels = len(uon_stixels(argmax, disp, cam, stixel_width, probs)["u"])
     argmax_med, _ = _median_ms(lambda: argmax3(probs), repetitions)
     bands = bench_bands(model, cfg, repetitions)
+    int8 = bench_int8(repetitions=repetitions)
     return {
         "model": str(path),
         "providers": model.providers,
@@ -76,6 +77,7 @@ def bench_uon(model_path: str | None = None, repetitions: int = 20, width: int =
         "stixels_count": n_stixels,
         "argmax_and_stixels_median_ms": round(full_med, 3),
         **bands,
+        **int8,
     }
 
 
@@ -91,3 +93,51 @@ def bench_bands(model, cfg, repetitions: int) -> dict:
     b_med, b_p90 = _median_ms(lambda: heatmap_probs(model, img, cam, banded), repetitions)
     return {"heatmap_2048_full_at_input_width_median_ms": round(f_med, 2),
             "heatmap_2048_bands_median_ms": round(b_med, 2), "heatmap_2048_bands_p90_ms": round(b_p90, 2)}
+
+
+def _interleaved_wall_cpu_ms(fns: dict, repetitions: int, warmup: int = 2) -> dict[str, tuple[float, float]]:
+    """Median wall and median process-CPU ms of each function in ``fns``, called in turn in every
+    repetition (so a change of load on the shared machine hits all of them alike)."""
+    for _ in range(warmup):
+        for fn in fns.values():
+            fn()
+    wall: dict = {k: [] for k in fns}
+    cpu: dict = {k: [] for k in fns}
+    for _ in range(repetitions):
+        for k, fn in fns.items():
+            t0, c0 = time.perf_counter(), time.process_time()
+            fn()
+            wall[k].append((time.perf_counter() - t0) * 1e3)
+            cpu[k].append((time.process_time() - c0) * 1e3)
+    return {k: (float(np.median(wall[k])), float(np.median(cpu[k]))) for k in fns}
+
+
+def bench_int8(float_path: str | None = None, int8_path: str | None = None, repetitions: int = 15) -> dict:
+    """The float and the int8 UON model on a 2048x1024 input, one onnxruntime thread, interleaved in
+    one run: median wall and CPU ms of the heat map in the full view (at the config's input_width)
+    and in the bands view. ``int8_path`` defaults to the file ``services.uon.quantize`` writes (config.INT8_MODEL)."""
+    import os
+
+    from services.uon.config import UonConfig, resolve_model_path
+    from services.uon.inference import load_checked
+    from services.uon.pipeline import heatmap_probs
+
+    cfg = UonConfig(intra_op_threads=1, inter_op_threads=1)
+    paths = {"float": resolve_model_path(float_path or FLOAT_MODEL),
+             "int8": resolve_model_path(int8_path or INT8_MODEL)}
+    if not paths["int8"].is_file():
+        return {"int8_skipped": f"no int8 model at {paths['int8']} (lostcargo quantize --calib DIR ...)"}
+    models = {k: load_checked(p, ["CPUExecutionProvider"], (1, 1), cfg.input_width) for k, p in paths.items()}
+    img, _, cam = _scene(2048, 1024)
+    out: dict = {"int8_model": str(paths["int8"]), "int8_input_size": "2048x1024", "int8_threads": 1,
+                 "int8_load_avg_1m_before": round(os.getloadavg()[0], 2)}
+    fns = {}
+    for view in ("full", "bands"):
+        c = cfg.model_copy(update={"view": view})
+        for name, model in models.items():
+            fns[f"{name}_{view}"] = lambda model=model, c=c: heatmap_probs(model, img, cam, c)
+    for key, (wall, cpu) in _interleaved_wall_cpu_ms(fns, repetitions).items():
+        out[f"{key}_wall_median_ms"] = round(wall, 2)
+        out[f"{key}_cpu_median_ms"] = round(cpu, 2)
+    out["int8_load_avg_1m_after"] = round(os.getloadavg()[0], 2)
+    return out

@@ -12,7 +12,12 @@ from services.camera.config import EgoMask
 from services.common import bands
 
 REPO_ROOT = pathlib.Path(__file__).resolve().parents[2]
-DEFAULT_MODEL = "models/uon.onnx"
+FLOAT_MODEL = "models/uon.onnx"  # the trained network (float32)
+# its int8 copy, written by `lostcargo quantize` (models/MODEL_CARD.md, Quantisation); on one CPU thread
+# 12 % less CPU per frame at the same pixel AP. Not the default yet: the Docker images carry only
+# DEFAULT_MODEL (docker/Dockerfile*), and the GPU image should keep the float model
+INT8_MODEL = "models/uon_int8.onnx"
+DEFAULT_MODEL = FLOAT_MODEL
 KNOWN_PROVIDERS = ("CUDAExecutionProvider", "CPUExecutionProvider")
 # The paper's rule for UON stixels (§III-A, Algorithm 1): 8 px stixels, a row is obstacle where the
 # median of its pixels is, no cut on length or confidence. The pure function, training's validation

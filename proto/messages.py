@@ -86,24 +86,50 @@ class Header:
     valid: bool = True
 
 
-@message("ground_truth")
-class GroundTruth:
+@message("camera_truth")
+class CameraTruth:
+    """Ground truth of one camera frame (``camera.truth``): only recorders and evaluations need it,
+    so it travels apart from the pixels the detectors read; joined to its frame by ``header``."""
+
+    header: Header
     labels: np.ndarray = array(("uint8",), (2,))  # 0 background, 1 free space, >= 2 obstacle class
     instances: np.ndarray = array(("int32",), (2,))  # class * 1000 + index, 0 none
     disparity: np.ndarray | None = array(("float32",), (2,), finite=True, default=None)  # px, 0 = invalid
 
+    def check(self) -> None:
+        shape = self.labels.shape
+        for name in ("instances", "disparity"):
+            arr = getattr(self, name)
+            if arr is not None and arr.shape != shape:
+                raise ProtoError("shape", f"camera_truth.{name} {arr.shape} != labels {shape}")
+
+
+@message("frame_info")
+class FrameInfo:
+    """That a camera frame exists (``camera.frame``): its header and rig, no pixels. What a
+    subscriber that only needs to know which frames to expect listens to."""
+
+    header: Header
+    camera: CameraModel
+
 
 @message("stereo_frame")
 class StereoFrame:
+    """A rectified pair. ``right`` may be grey (H, W): the matchers read it grey only (the camera's
+    ``right_grey`` option publishes it so, converted as services.stereo.sgm.to_grey converts)."""
+
     header: Header
     camera: CameraModel
     left: np.ndarray = array(("uint8", "uint16"), (2, 3))
     right: np.ndarray = array(("uint8", "uint16"), (2, 3))
-    ground_truth: GroundTruth | None = None
 
     def check(self) -> None:
-        if self.left.shape != self.right.shape:
-            raise ProtoError("shape", f"stereo_frame.left {self.left.shape} != right {self.right.shape}")
+        if self.left.shape[:2] != self.right.shape[:2]:
+            raise ProtoError("shape", f"stereo_frame.left {self.left.shape} != right {self.right.shape} (rows, columns)")
+        for name in ("left", "right"):
+            img = getattr(self, name)
+            if img.ndim == 3 and img.shape[2] != 3:
+                raise ProtoError("shape", f"stereo_frame.{name} has {img.shape[2]} channels, expected 3 (or grey)")
         if self.left.shape[:2] != (self.camera.height, self.camera.width):
             raise ProtoError("shape", f"stereo_frame.left {self.left.shape[:2]} != camera size "
                                       f"{(self.camera.height, self.camera.width)}")

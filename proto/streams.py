@@ -41,6 +41,10 @@ class Stream:
 
 _TABLE = [
     Stream("camera.stereo", "camera/stereo", m.StereoFrame, CAMERA_RATE_HZ, "camera"),
+    # every camera frame announced without pixels (for subscribers that only count frames)
+    Stream("camera.frame", "camera/frame", m.FrameInfo, CAMERA_RATE_HZ, "camera"),
+    # ground truth of each frame, only while the camera's ground_truth option is on and the source has it
+    Stream("camera.truth", "camera/truth", m.CameraTruth, None, "camera"),
     Stream("stereo.disparity", "stereo/disparity", m.Disparity, CAMERA_RATE_HZ, "stereo"),
     Stream("uon.heatmap", "uon/heatmap", m.HeatMap, CAMERA_RATE_HZ, "uon"),
     Stream("uon.stixels", "uon/stixels", m.StixelFrame, CAMERA_RATE_HZ, "uon"),

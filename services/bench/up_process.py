@@ -2,7 +2,8 @@
 
 For benches that need the whole running system (the gateway and pipeline benches): a private hub
 endpoint, HTTP port and state dir, the camera's source (the synthetic camera with its scene cache
-where `lostcargo up` keeps it, or a Lost and Found folder), and a bus listener recording when fused
+where `lostcargo up` keeps it, or a Lost and Found folder, both with their decoded frames kept
+between runs), and a bus listener recording when fused
 frames arrive.
 """
 
@@ -51,11 +52,12 @@ class UpProcess:
         self.synth_frames = 24
         self.work = Path(tempfile.mkdtemp(prefix="lostcargo-bench-"))
         cache = state_dir() / "synth-cache"  # kept between runs: a second run starts at once
+        decoded = state_dir() / "frame-cache"  # the camera's decoded frames, kept between runs too
         self.cmd = [sys.executable, "-m", "services.cli", "--log-level", "WARNING", "up", "--hub", self.hub,
                     "--http", f"127.0.0.1:{self.http_port}", "--state-dir", str(self.work), "--source", source,
                     "--set", f"camera.synth_width={width}", "--set", f"camera.synth_height={height}",
                     "--set", f"camera.rate_hz={rate_hz}", "--set", f"camera.cache_dir={cache}",
-                    "--set", f"camera.synth_frames={self.synth_frames}"]
+                    "--set", f"camera.synth_frames={self.synth_frames}", "--set", f"camera.frame_cache_dir={decoded}"]
         for item in sets:
             self.cmd += ["--set", item]
         self.proc: subprocess.Popen | None = None
@@ -88,8 +90,8 @@ class UpProcess:
     # ---- readiness ------------------------------------------------------------------------------------
     def wait_ready(self) -> int:
         """Until fused frames arrive on the bus and the camera's source has every frame ready (the
-        synthetic renderer finished), so measurements see the system, not the renderer; returns the
-        frames the camera holds."""
+        synthetic renderer finished, every frame decoded), so measurements see the system, not the
+        renderer or the PNG decoder; returns the frames the camera holds."""
         deadline = time.monotonic() + self.start_timeout_s
         while True:
             if self.proc.poll() is not None:

@@ -19,8 +19,13 @@ def _median_s(fn, n: int) -> float:
 
 
 def bench_synth(repeats: int = 3) -> dict:
-    """Seconds per rendered frame (random 1024×512 scenes, simple 512×256 scenes) and per read frame."""
+    """Seconds per rendered frame (random 1024×512 scenes, simple 512×256 scenes); milliseconds per
+    frame read from PNGs (with and without the ground truth) and per camera message built from the
+    decoded-frame cache (what the camera process pays per frame)."""
+    from proto.schema import encode
+    from services.camera.decoded import DecodedFrames
     from services.camera.laf import FrameRef, LafDataset, write_frame
+    from services.camera.sources import stereo_message
     from services.camera.synth.render import render
     from services.camera.synth.scene import random_camera, random_scene, simple_scene
     from services.camera.synth_command import frame_seed
@@ -42,10 +47,18 @@ def bench_synth(repeats: int = 3) -> dict:
                     labels=r.labels, instances=r.instances, objects=r.objects)
         ds = LafDataset(root, "test")
         read_s = _median_s(lambda: ds.load(ref), repeats)
+        pixels_s = _median_s(lambda: ds.load(ref, ground_truth=False), repeats)
+        # what the camera does per frame: the decoded cache's memory maps into an encoded message
+        cache = DecodedFrames(ds, f"{root}/decoded")
+        cache.load(ref, right_grey=True, truth=False)  # decoded once
+        publish_s = _median_s(lambda: encode(stereo_message(cache.load(ref, right_grey=True, truth=False), 0, 0)),
+                              max(repeats, 10))
     return {
         "render_random_1024x512_s": round(random_s, 3),
         "render_simple_512x256_s": round(simple_s, 3),
         "read_frame_1024x512_ms": round(read_s * 1000, 1),
+        "read_frame_pixels_only_1024x512_ms": round(pixels_s * 1000, 1),
+        "camera_message_from_decoded_cache_1024x512_ms": round(publish_s * 1000, 2),
         "repeats": repeats,
     }
 

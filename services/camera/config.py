@@ -56,7 +56,13 @@ class CameraConfig(BaseModel):
     source: str = Field("synth", description="synth | laf:DIR[:split]")
     rate_hz: float = Field(CAMERA_RATE_HZ, gt=0.0, le=100.0, description="frames published per second")
     loop: bool = Field(True, description="start over at the end of the source")
-    ground_truth: bool = Field(True, description="attach labels / instances / disparity when the source has them")
+    ground_truth: bool = Field(True, description="publish labels / instances / disparity on camera.truth when the "
+                                                 "source has them and something subscribes to it")
+    right_grey: bool = Field(True, description="publish the right image grey (H, W) uint8, as the matchers read it, "
+                                               "instead of colour (a third of the bytes)")
+    frame_cache: bool = Field(True, description="decode each source frame once into raw arrays and serve memory maps "
+                                                "of them (as a camera driver delivers raw frames), not PNG decoding")
+    frame_cache_dir: str = Field("", description="where decoded frames are kept (default: <state dir>/frame-cache)")
     synth_frames: int = Field(24, ge=1, le=10000, description="synthetic frames rendered ahead into the cache")
     synth_seed: int = Field(777000, ge=0, description="seed of the live synthetic scenes (not a train/test seed)")
     synth_width: int = Field(1024, ge=64, le=4096)

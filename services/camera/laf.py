@@ -249,7 +249,16 @@ class LafDataset:
     def __len__(self) -> int:
         return len(self.frames())
 
-    def load(self, ref: FrameRef) -> LafFrame:
+    def camera(self, ref: FrameRef, width: int, height: int) -> CameraModel:
+        """The rig of frame ``ref`` for images of ``width``×``height``."""
+        p = frame_paths(self.root, self.split, ref)["camera"]
+        if not p.exists():
+            raise LafError(f"frame {ref.stem}: missing camera file {p}")
+        return _camera_from_json(p, width, height)
+
+    def load(self, ref: FrameRef, ground_truth: bool = True) -> LafFrame:
+        """One frame; ``ground_truth=False`` leaves disparity, labels, instances and objects
+        unread (None), which saves decoding three PNGs when nobody needs them."""
         p = frame_paths(self.root, self.split, ref)
         left16 = None
         if p["left"].exists():
@@ -272,6 +281,8 @@ class LafDataset:
         if not p["camera"].exists():
             raise LafError(f"frame {ref.stem}: missing camera file {p['camera']}")
         camera = _camera_from_json(p["camera"], W, H)
+        if not ground_truth:
+            return LafFrame(ref=ref, left=left, right=right, camera=camera, left16=left16)
 
         def optional(key: str, read):
             if not p[key].exists():

@@ -7,8 +7,12 @@ import time
 
 from proto import messages as m
 from services.camera.config import CameraConfig
-from services.camera.sources import open_source, stereo_message
+from services.camera.sources import info_message, open_source, stereo_message, truth_message
 from services.common.runtime import Service
+
+
+# options that apply from the next frame on; any other change opens the source again
+_LIVE = {"rate_hz", "loop", "ground_truth"}
 
 
 class CameraNode(Service):
@@ -36,8 +40,7 @@ class CameraNode(Service):
         self.finished = False
 
     def on_config(self, new: CameraConfig) -> None:
-        if new.source != self.config.source or new.model_dump(exclude={"rate_hz", "loop", "ground_truth"}) != \
-                self.config.model_dump(exclude={"rate_hz", "loop", "ground_truth"}):
+        if new.source != self.config.source or new.model_dump(exclude=_LIVE) != self.config.model_dump(exclude=_LIVE):
             source = open_source(new)  # raises when the new source cannot be opened: the old one stays
             self._close_source()
             self.source, self.index = source, 0
@@ -58,20 +61,28 @@ class CameraNode(Service):
             else:
                 self.finished = True
                 return
-        frame = self.source.load(self.index)
+        # ground truth is read only while it is published: on, and someone subscribed to camera.truth
+        truth = self.config.ground_truth and self.has_subscribers("camera.truth")
+        frame = self.source.load(self.index, truth=truth)
         self.index += 1
-        self.publish("camera.stereo", self.to_message(frame))
+        stereo = self.to_message(frame)
+        self.publish("camera.stereo", stereo)
+        self.publish("camera.frame", info_message(frame, stereo.header), counted=False)
+        gt = truth_message(frame, stereo.header) if truth else None
+        if gt is not None:
+            self.publish("camera.truth", gt, counted=False)
         self.frame_id += 1
         period = 1.0 / self.config.rate_hz
         # absolute schedule keeps the mean rate; after a stall it restarts instead of bursting
         self.next_due = self.next_due + period if now - self.next_due < period else now + period
 
     def to_message(self, frame) -> m.StereoFrame:
-        return stereo_message(frame, self.frame_id, time.time_ns(), self.config.ground_truth)
+        return stereo_message(frame, self.frame_id, time.time_ns(), right_grey=self.config.right_grey)
 
     def status_extra(self) -> dict:
         source = getattr(self, "source", None)
         return {"cached_frames": source.available() if source else 0, "source_done": bool(source and source.done),
+                "frame_cache": bool(getattr(source, "decoded", None)),
                 "next_frame_id": getattr(self, "frame_id", 0)}
 
     def _close_source(self) -> None:

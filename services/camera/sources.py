@@ -15,43 +15,102 @@ from pathlib import Path
 
 from proto import messages as m
 from services.camera.config import CameraConfig
+from services.camera.decoded import DecodedFrames, Filler, wanted_arrays
 from services.camera.laf import LafDataset, LafError, LafFrame, frame_paths
 from services.common.paths import state_dir
+from services.stereo.sgm import to_grey
 
 log = logging.getLogger(__name__)
 
 SYNTH_SPLIT = "test"
 
 
-def stereo_message(frame: LafFrame, frame_id: int, stamp_ns: int, ground_truth: bool = True) -> m.StereoFrame:
+def frame_header(frame: LafFrame, frame_id: int, stamp_ns: int) -> m.Header:
+    return m.Header(source=str(frame.ref.name), frame_id=frame_id, stamp_ns=stamp_ns)
+
+
+def stereo_message(frame: LafFrame, frame_id: int, stamp_ns: int, ground_truth: bool = False,
+                   right_grey: bool = True) -> m.StereoFrame:
     """The camera.stereo message of one source frame (what the camera publishes and what the
-    offline pipeline replays); ground truth rides along when asked for and the frame has it."""
-    gt = None
-    if ground_truth and frame.labels is not None and frame.instances is not None:
-        gt = m.GroundTruth(labels=frame.labels, instances=frame.instances, disparity=frame.disparity)
-    header = m.Header(source=str(frame.ref.name), frame_id=frame_id, stamp_ns=stamp_ns)
-    return m.StereoFrame(header=header, camera=frame.camera, left=frame.left, right=frame.right, ground_truth=gt)
+    offline pipeline replays). The right image goes grey when ``right_grey`` (converted exactly as
+    the matchers convert it, services.stereo.sgm.to_grey). Ground truth never rides along: it is
+    :func:`truth_message` on its own stream (``ground_truth=True`` is refused, not ignored)."""
+    if ground_truth:
+        raise ValueError("ground truth travels on camera.truth: use truth_message()")
+    right = frame.right
+    if right_grey and right.ndim == 3:
+        right = to_grey(right, "right")
+    return m.StereoFrame(header=frame_header(frame, frame_id, stamp_ns), camera=frame.camera, left=frame.left,
+                         right=right)
 
 
-class LafSource:
+def truth_message(frame: LafFrame, header: m.Header) -> m.CameraTruth | None:
+    """The camera.truth message of a frame, None when the frame has no label and instance images."""
+    if frame.labels is None or frame.instances is None:
+        return None
+    return m.CameraTruth(header=header, labels=frame.labels, instances=frame.instances, disparity=frame.disparity)
+
+
+def info_message(frame: LafFrame, header: m.Header) -> m.FrameInfo:
+    return m.FrameInfo(header=header, camera=frame.camera)
+
+
+class _Decoded:
+    """What both sources share: frames served from the decoded cache (when the config asks for it),
+    filled ahead by a background thread; ``decoded_done`` once every frame is in it."""
+
+    def _start_cache(self, dataset: LafDataset, cfg: CameraConfig, more=lambda: False) -> None:
+        self.right_grey = cfg.right_grey
+        self.decoded: DecodedFrames | None = None
+        self.filler: Filler | None = None
+        if cfg.frame_cache:
+            self.decoded = DecodedFrames(dataset, Path(cfg.frame_cache_dir) if cfg.frame_cache_dir else None)
+            # pixels ahead; ground truth only once it is published (then cached like the pixels)
+            arrays = wanted_arrays(right_grey=cfg.right_grey, truth=False)
+            self.filler = Filler(self.decoded, lambda: list(self.refs), arrays, more)
+
+    @property
+    def decoded_done(self) -> bool:
+        return self.filler is None or self.filler.done
+
+    def _load(self, dataset: LafDataset, ref, truth: bool) -> LafFrame:
+        if self.decoded is not None:
+            return self.decoded.load(ref, right_grey=self.right_grey, truth=truth)
+        return dataset.load(ref, ground_truth=truth)
+
+    def _stop_cache(self) -> None:
+        if self.filler is not None:
+            self.filler.close()
+
+
+class LafSource(_Decoded):
     """Frames of ``DIR`` (split ``test`` unless ``laf:DIR:split``), in file order."""
 
-    def __init__(self, spec: str):
+    def __init__(self, spec: str, cfg: CameraConfig | None = None):
+        cfg = cfg or CameraConfig(source=f"laf:{spec}")
         root, _, split = spec.partition(":")
         self.dataset = LafDataset(root, split or "test")
         self.refs = self.dataset.frames()
         if not self.refs:
             raise FileNotFoundError(f"no stereo frames under {root!r} split {split or 'test'!r}")
-        self.done = True
+        self._start_cache(self.dataset, cfg)
+
+    @property
+    def done(self) -> bool:
+        """Every frame decoded (the bench measures from then on); frames play while they decode."""
+        return self.decoded_done
 
     def available(self) -> int:
         return len(self.refs)
 
-    def load(self, index: int) -> LafFrame:
-        return self.dataset.load(self.refs[index])
+    def load(self, index: int, truth: bool = True) -> LafFrame:
+        return self._load(self.dataset, self.refs[index], truth)
+
+    def close(self) -> None:
+        self._stop_cache()
 
 
-class SynthSource:
+class SynthSource(_Decoded):
     """Synthetic scenes rendered ahead by a ``lostcargo synth`` child process into a cache."""
 
     def __init__(self, cfg: CameraConfig):
@@ -69,10 +128,19 @@ class SynthSource:
                    "--workers", str(cfg.synth_workers)]
             log.info("rendering %d synthetic frames ahead into %s", cfg.synth_frames, self.root)
             self.proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=open(self.root / "synth.log", "ab"))
+        self.decoded = self.filler = None
+        self.right_grey = cfg.right_grey
+        self._cfg = cfg
+
+    @property
+    def rendered(self) -> bool:
+        return len(self.refs) >= self.expected or (self.proc is not None and self.proc.poll() is not None)
 
     @property
     def done(self) -> bool:
-        return len(self.refs) >= self.expected or (self.proc is not None and self.proc.poll() is not None)
+        """Every frame rendered and decoded."""
+        return self.rendered and self.filler is not None and self.decoded_done if self._cfg.frame_cache \
+            else self.rendered
 
     def _complete(self) -> list:
         if self.dataset is None:
@@ -88,12 +156,15 @@ class SynthSource:
             self.refs = self._complete()
             if self.proc is not None and self.proc.poll() not in (None, 0):
                 raise RuntimeError(f"synthetic renderer exited with {self.proc.returncode}; see {self.root / 'synth.log'}")
+        if self.refs and self.filler is None and self._cfg.frame_cache:
+            self._start_cache(self.dataset, self._cfg, more=lambda: not self.rendered)
         return len(self.refs)
 
-    def load(self, index: int) -> LafFrame:
-        return self.dataset.load(self.refs[index])
+    def load(self, index: int, truth: bool = True) -> LafFrame:
+        return self._load(self.dataset, self.refs[index], truth)
 
     def close(self) -> None:
+        self._stop_cache()
         if self.proc is not None and self.proc.poll() is None:
             self.proc.terminate()
             try:
@@ -105,4 +176,4 @@ class SynthSource:
 def open_source(cfg: CameraConfig):
     if cfg.source == "synth":
         return SynthSource(cfg)
-    return LafSource(cfg.source[len("laf:"):])
+    return LafSource(cfg.source[len("laf:"):], cfg)

@@ -19,7 +19,9 @@ from __future__ import annotations
 import collections
 import itertools
 import logging
+import os
 import signal
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -137,6 +139,7 @@ class Service:
         self._stop = threading.Event()
         self._lock = threading.RLock()  # guards config swaps against handle()
         self._publishers: dict[str, zenoh.Publisher] = {}
+        self._bytes_out: collections.Counter[str] = collections.Counter()
         self._entities: list[Any] = []
         self._warn = _RateLimitedLog()
 
@@ -160,18 +163,35 @@ class Service:
         """Release what ``setup`` built."""
 
     # ---- what handle() may call ---------------------------------------------------------------
-    def publish(self, stream: str, msg: Any, **parts: str) -> None:
-        """Encode and publish ``msg`` on ``stream`` (data frames block rather than drop)."""
+    def _publisher(self, stream: str, **parts: str) -> zenoh.Publisher:
         key = streams.key(self.vehicle, stream, **parts)
         pub = self._publishers.get(key)
         if pub is None:
             pub = self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
             self._publishers[key] = pub
-        pub.put(encode(msg))
-        if streams.stream(stream).producer == self.name:
+        return pub
+
+    def publish(self, stream: str, msg: Any, counted: bool = True, **parts: str) -> None:
+        """Encode and publish ``msg`` on ``stream`` (data frames block rather than drop).
+
+        ``counted=False``: a companion of a frame already counted (it is no frame of its own in
+        ``frames_out`` or the rate). Bytes are counted per stream either way (status ``bytes_out``).
+        """
+        payload = encode(msg)
+        self._publisher(stream, **parts).put(payload)
+        self._bytes_out[stream] += len(payload)
+        if counted and streams.stream(stream).producer == self.name:
             self.frames_out += 1
             if not self.inputs:  # a source's fps is its output rate
                 self._handled_at.append(time.monotonic())
+
+    def has_subscribers(self, stream: str, **parts: str) -> bool:
+        """Whether anything on the bus subscribes to ``stream`` now (zenoh's matching status), so a
+        node can skip building a message nobody would receive."""
+        try:
+            return bool(self._publisher(stream, **parts).matching_status.matching)
+        except zenoh.ZError:  # a session that cannot say: build it, as without the check
+            return True
 
     def drop(self, header: m.Header, reason: str) -> None:
         """Give up a frame, publishing why (nothing vanishes silently)."""
@@ -312,7 +332,8 @@ class Service:
     def status(self) -> m.Status:
         now = time.monotonic()
         skipped = sum(self._inbox.skipped.values())
-        extra = {"skipped": dict(self._inbox.skipped), "given_up": self.frames_given_up}
+        extra = {"skipped": dict(self._inbox.skipped), "given_up": self.frames_given_up,
+                 "bytes_out": dict(self._bytes_out)}
         extra.update(self.status_extra())
         return self._status.build(
             state=self.state, frames_in=self.frames_in, frames_out=self.frames_out,
@@ -337,8 +358,59 @@ def _validation_text(exc: ValidationError) -> str:
     return "; ".join(f"{'.'.join(str(p) for p in e['loc']) or '<root>'}: {e['msg']}" for e in exc.errors())
 
 
+# ---- threads per process ------------------------------------------------------------------------
+# Every lostcargo process runs its libraries' thread pools at this size unless $LOSTCARGO_THREADS says
+# otherwise (0: each library's own default, i.e. one thread per core in every process). Five busy
+# processes on a two-core node oversubscribe the cores with their own pools otherwise.
+THREADS_ENV = "LOSTCARGO_THREADS"
+DEFAULT_THREADS = 1
+# what the native libraries read when they load (OpenMP of onnxruntime / OpenCV builds, BLAS, numba)
+_LIBRARY_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS",
+                        "NUMBA_NUM_THREADS")
+
+
+def process_threads() -> int:
+    """Threads per library pool of this process: ``$LOSTCARGO_THREADS`` or :data:`DEFAULT_THREADS`."""
+    text = os.environ.get(THREADS_ENV, "")
+    if not text:
+        return DEFAULT_THREADS
+    try:
+        n = int(text)
+    except ValueError:
+        raise ValueError(f"${THREADS_ENV} must be a whole number of threads (0 = library defaults), got {text!r}") from None
+    if n < 0:
+        raise ValueError(f"${THREADS_ENV} must be >= 0, got {n}")
+    return n
+
+
+def thread_env(n: int | None = None) -> dict[str, str]:
+    """Environment for a child process so its libraries start with ``n`` threads (empty for 0)."""
+    n = process_threads() if n is None else n
+    return {} if n == 0 else {THREADS_ENV: str(n), **{v: str(n) for v in _LIBRARY_THREAD_VARS}}
+
+
+def pin_threads(n: int | None = None) -> int:
+    """Set this process's thread pools (OpenCV now; numba now if loaded; the environment of the
+    libraries still to load) to ``n`` (default :func:`process_threads`); returns ``n``. onnxruntime's
+    pools follow the uon config's ``intra_op_threads`` / ``inter_op_threads``."""
+    n = process_threads() if n is None else n
+    if n == 0:
+        return 0
+    for var in _LIBRARY_THREAD_VARS:
+        os.environ[var] = str(n)
+    import cv2
+
+    cv2.setNumThreads(n)
+    numba = sys.modules.get("numba")
+    if numba is not None:
+        numba.set_num_threads(min(n, numba.config.NUMBA_NUM_THREADS))
+    return n
+
+
 def run_service(service: Service) -> int:
     """Run a service in the foreground until SIGINT / SIGTERM, then close its session."""
+    threads = pin_threads()
+    log.info("%s: %s threads per library pool", service.name, threads or "default")
 
     def on_signal(signum: int, _frame: Any) -> None:
         log.info("%s: signal %d, stopping", service.name, signum)
@@ -353,4 +425,4 @@ def run_service(service: Service) -> int:
     return 0
 
 
-__all__ = ["Input", "Service", "run_service", "default_instance"]
+__all__ = ["Input", "Service", "run_service", "default_instance", "pin_threads", "thread_env", "process_threads"]

@@ -1,7 +1,7 @@
 """Evaluation of a recording (``lostcargo eval --replay IN.mcap``).
 
-A recording of the running system carries the camera frames with their ground truth and what the
-channels published (uon/fpht/fusion stixels, the heat map). Those outputs are scored as they were
+A recording of the running system carries the camera frames, their ground truth (``camera.truth``,
+joined by frame) and what the channels published (uon/fpht/fusion stixels, the heat map). Those outputs are scored as they were
 recorded: the figures are the running system's own. A recording of camera frames alone is run
 through the services' steps instead (exactly as ``eval --data`` does).
 """
@@ -36,19 +36,18 @@ class RecordedOutputs:
     obstacle_u8: np.ndarray | None = None  # the heat map's p(obstacle) channel, uint8 p·255
 
 
-def laf_frame(frame: m.StereoFrame) -> LafFrame:
-    """A recorded camera frame as the evaluation's frame (ground truth required)."""
-    gt = frame.ground_truth
-    if gt is None:
-        raise ReplayError(f"camera frame {frame.header.frame_id} ({frame.header.source}) carries no ground truth; "
-                          "record with the camera's ground_truth option on")
+def laf_frame(frame: m.StereoFrame, truth: m.CameraTruth | None) -> LafFrame:
+    """A recorded camera frame and its ``camera.truth`` as the evaluation's frame (truth required)."""
+    if truth is None:
+        raise ReplayError(f"camera frame {frame.header.frame_id} ({frame.header.source}) has no ground truth "
+                          "(camera.truth) in the recording; record with the camera's ground_truth option on")
     scene, _, stem = frame.header.source.rpartition("/")
     try:
         ref = FrameRef.parse(stem, scene or None)
     except ValueError:  # a source that is not a Lost and Found stem: name it by its frame id
         ref = FrameRef("recording", 0, frame.header.frame_id)
-    return LafFrame(ref=ref, left=frame.left, right=frame.right, camera=frame.camera, disparity=gt.disparity,
-                    labels=gt.labels, instances=gt.instances)
+    return LafFrame(ref=ref, left=frame.left, right=frame.right, camera=frame.camera, disparity=truth.disparity,
+                    labels=truth.labels, instances=truth.instances)
 
 
 def recorded_outputs(path) -> dict[tuple[str, int], RecordedOutputs]:
@@ -77,7 +76,8 @@ def methods_of(outputs: RecordedOutputs, cfg: FusionConfig) -> dict[str, dict]:
 
 
 def replayed_frames(path) -> Iterator[tuple[m.StereoFrame, LafFrame]]:
-    from services.record.reader import stereo_frames
+    """Each recorded camera frame with its ground truth (joined from ``camera.truth`` by frame)."""
+    from services.record.reader import frames_with_truth
 
-    for frame in stereo_frames(path):
-        yield frame, laf_frame(frame)
+    for frame, truth in frames_with_truth(path):
+        yield frame, laf_frame(frame, truth)

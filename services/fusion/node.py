@@ -1,8 +1,9 @@
 """The fusion process: joins disparity, heat map, UON and FPHT stixels by frame and publishes the
 probabilistic fusion (``fusion.stixels``, method "prob", stixels above ``p_thresh``).
 
-Camera headers open a frame too, so every camera frame ends as one fused frame (degraded, with the
-missing inputs named, when some did not arrive before the deadline) or one drop record.
+Camera frames open a frame too, so every camera frame ends as one fused frame (degraded, with the
+missing inputs named, when some did not arrive before the deadline) or one drop record. The node
+learns of them from ``camera.frame`` (header and rig, a few hundred bytes), never the pixels.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from services.fusion.config import FusionConfig
 from services.fusion.frame import CAMERA_PART, PARTS, STREAM_TO_PART, NothingToFuse, fuse, header_of
 from services.common.join import ClosedFrame, FrameJoin
 
+CAMERA_STREAM = "camera.frame"  # that a frame exists; the fusion never reads pixels
 # queues deep enough that a short stall does not lose a frame's part (a loss is counted as skipped)
 _DEPTH = 8
 
@@ -22,7 +24,7 @@ _DEPTH = 8
 class FusionNode(Service):
     name = "fusion"
     config_model = FusionConfig
-    inputs = [Input("camera.stereo", depth=_DEPTH)] + [Input(s, depth=_DEPTH) for s in PARTS.values()]
+    inputs = [Input(CAMERA_STREAM, depth=_DEPTH)] + [Input(s, depth=_DEPTH) for s in PARTS.values()]
 
     def setup(self) -> None:
         self.join = self._make_join(self.config)
@@ -38,7 +40,7 @@ class FusionNode(Service):
         self.join.max_pending = new.max_pending_frames
 
     def handle(self, stream: str, msg: Any) -> None:
-        part = CAMERA_PART if stream == "camera.stereo" else STREAM_TO_PART[stream]
+        part = CAMERA_PART if stream == CAMERA_STREAM else STREAM_TO_PART[stream]
         frame_key = (msg.header.source, msg.header.frame_id)
         for closed in self.join.add(part, frame_key, msg, self.clock()):
             self._emit(closed)

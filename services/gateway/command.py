@@ -79,6 +79,9 @@ def run(args: argparse.Namespace) -> int:
         resolve_token(settings.api_token.get_secret_value() if settings.api_token else None, settings.token_path)
     except TokenFileError as exc:
         raise SystemExit(f"lostcargo gateway: {exc}") from None
+    from services.common.runtime import pin_threads
+
+    pin_threads()  # the gateway's pools (the preview JPEG's OpenCV) sized like every process's
     niceness = lower_priority(settings.cpu_nice)
     bus = options_from_args(args)
     app = create_app(settings, bus)

@@ -1,7 +1,9 @@
 """What the gateway sees on the bus: instances (liveliness + status), the newest frames, counters.
 
 Every zenoh callback only decodes and updates state under one lock; anything slow (JPEG encoding,
-config queries) happens elsewhere. Each update bumps :attr:`BusObserver.version` (what /status
+config queries) happens elsewhere. Camera frames (2 MP each) are received only while a page asks
+for the preview (``/frames/latest.jpg``) and ``preview_idle_s`` after: a gateway nobody watches
+costs the camera nothing. Each update bumps :attr:`BusObserver.version` (what /status
 shows) or :attr:`BusObserver.config_epoch` (which instances run which config revision), so the
 read endpoints re-encode only after a change. A fused frame is encoded to JSON once, on arrival:
 those bytes are /detections/latest and the ``detections`` event of /stream alike. Events
@@ -63,7 +65,7 @@ class CameraFrame:
 
 class BusObserver:
     def __init__(self, session: zenoh.Session, vehicle: str, *, status_stale_s: float = 3.0,
-                 forget_down_s: float = 60.0, frame_buffer: int = 8):
+                 forget_down_s: float = 60.0, frame_buffer: int = 8, preview_idle_s: float = 10.0):
         self.session = session
         self.vehicle = vehicle
         self.status_stale_s = status_stale_s
@@ -77,6 +79,13 @@ class BusObserver:
         self._lock = threading.Lock()
         self._instances: dict[tuple[str, str], InstanceView] = {}
         self._frames: collections.deque[CameraFrame] = collections.deque(maxlen=frame_buffer)
+        # camera.stereo (2 MP a frame) is subscribed only while a page asks for the preview
+        self.preview_idle_s = preview_idle_s
+        self._preview_sub: Any = None
+        self._preview_asked_at = -1e18
+        self._preview_lock = threading.Lock()  # declaring / undeclaring the preview subscriber
+        self._frame_arrived = threading.Condition(self._lock)
+        self.preview_subscriptions = 0  # how often the preview subscriber was declared
         self.latest_fused: m.StixelFrame | None = None
         self.latest_fused_json: bytes | None = None  # detections_public of latest_fused, encoded on arrival
         self.latest_fused_at: float | None = None
@@ -98,7 +107,6 @@ class BusObserver:
         self._entities += [
             self.session.declare_subscriber(streams.pattern(v, "status"), self._on_status),
             self.session.declare_subscriber(streams.pattern(v, "dropped"), self._on_dropped),
-            self.session.declare_subscriber(streams.key(v, "camera.stereo"), self._on_camera),
         ]
         for name in STAGE_STREAMS:
             self._entities.append(self.session.declare_subscriber(
@@ -106,10 +114,15 @@ class BusObserver:
         self._entities.append(self.session.liveliness().declare_subscriber(
             streams.pattern(v, "alive"), self._on_alive, history=True))
         self._entities.append(self.session.liveliness().declare_token(self._status.alive_key))
-        self._status.periodic(self.own_status)
+        self._status.periodic(self._periodic)
+
+    def _periodic(self) -> m.Status:
+        self.expire_preview()
+        return self.own_status()
 
     def close(self) -> None:
         self._status.close()
+        self._unsubscribe_preview()
         for e in reversed(self._entities):
             try:
                 e.undeclare()
@@ -199,6 +212,7 @@ class BusObserver:
             return
         with self._lock:
             self._frames.append(frame)
+            self._frame_arrived.notify_all()
 
     def _on_stage(self, name: str, sample: zenoh.Sample) -> None:
         msg = self._decode(sample, streams.stream(name).message, name)
@@ -288,6 +302,54 @@ class BusObserver:
         with self._lock:
             return sorted(v.instance for v in self._instances.values()
                           if v.service == service and v.up(now, self.status_stale_s))
+
+    # ---- the preview's camera frames, subscribed on demand -------------------------------------------
+    def want_preview(self) -> None:
+        """A page asked for the preview: keep (or start) the camera.stereo subscription for
+        ``preview_idle_s`` more seconds."""
+        with self._preview_lock:
+            self._preview_asked_at = time.monotonic()
+            if self._preview_sub is None:
+                self._preview_sub = self.session.declare_subscriber(streams.key(self.vehicle, "camera.stereo"),
+                                                                    self._on_camera)
+                self.preview_subscriptions += 1
+
+    @property
+    def preview_subscribed(self) -> bool:
+        return self._preview_sub is not None
+
+    def expire_preview(self, now: float | None = None) -> bool:
+        """Drop the camera.stereo subscription (and the buffered frames) when no page asked for the
+        preview within ``preview_idle_s``; True when it did."""
+        now = time.monotonic() if now is None else now
+        return self._unsubscribe_preview(lambda: now - self._preview_asked_at > self.preview_idle_s)
+
+    def _unsubscribe_preview(self, when: Callable[[], bool] = lambda: True) -> bool:
+        with self._preview_lock:
+            if self._preview_sub is None or not when():
+                return False
+            sub, self._preview_sub = self._preview_sub, None
+        if sub is not None:
+            try:
+                sub.undeclare()
+            except Exception:  # noqa: BLE001 - the session may be closing
+                pass
+        with self._lock:
+            self._frames.clear()  # stale once nobody receives newer ones
+        return True
+
+    def preview_frame(self, frame_id: int | None = None, wait_s: float = 1.0) -> CameraFrame | None:
+        """The buffered frame ``frame_id`` (else the newest) for the preview; subscribes on demand and
+        waits up to ``wait_s`` for a first frame after subscribing."""
+        self.want_preview()
+        deadline = time.monotonic() + wait_s
+        with self._lock:
+            while not self._frames:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    break
+                self._frame_arrived.wait(left)
+        return self.frame(frame_id)
 
     def frame(self, frame_id: int | None = None) -> CameraFrame | None:
         """The buffered camera frame ``frame_id``, else the newest one."""

@@ -40,6 +40,9 @@ class GatewaySettings(BaseSettings):
     frames_stale_s: float = Field(3.0, gt=0.0, description="/readyz wants a fused frame at most this old")
     forget_down_s: float = Field(60.0, gt=0.0, description="instances down this long leave /status")
     frame_buffer: int = Field(8, ge=1, le=64, description="camera frames kept for the live view")
+    preview_idle_s: float = Field(10.0, gt=0.0, le=3600.0,
+                                  description="camera frames are received only until this long after the live "
+                                              "view last asked for one")
     max_body_bytes: int = Field(64 * 1024, ge=1024, le=16 * 1024 * 1024,
                                 description="largest request body; larger ones get 413 (chunked ones too)")
     max_connections: int = Field(256, ge=1, le=65536,

@@ -64,7 +64,8 @@ class GatewayState:
         session = session or open_session(bus)
         store = ConfigStore(settings.db_path)
         observer = BusObserver(session, bus.vehicle, status_stale_s=settings.status_stale_s,
-                               forget_down_s=settings.forget_down_s, frame_buffer=settings.frame_buffer)
+                               forget_down_s=settings.forget_down_s, frame_buffer=settings.frame_buffer,
+                               preview_idle_s=settings.preview_idle_s)
         configs = ConfigManager(session, bus.vehicle, store, observer, ack_timeout_s=settings.ack_timeout_s,
                                 extra_services=settings.extra_services, model_dirs=settings.model_dirs)
         state = cls(settings, token, source, session, observer, store, configs, bus.vehicle, own)

@@ -3,11 +3,12 @@
 :func:`open_recording` checks the file is a complete MCAP holding lostcargo channels of this
 build's schema version and raises :class:`RecordingError` (naming the file and what is wrong)
 otherwise. :func:`stereo_frames` yields the recorded ``camera.stereo`` frames decoded, in frame
-order. Payloads come back exactly as they were on the bus.
+order; :func:`frames_with_truth` joins each to its ``camera.truth`` message. Payloads come back exactly as they were on the bus.
 """
 
 from __future__ import annotations
 
+import collections
 import heapq
 import itertools
 import logging
@@ -163,25 +164,63 @@ def open_recording(path: str | Path) -> Recording:
 def stereo_frames(path: str | Path, *, reorder_window: int = 32) -> Iterator[m.StereoFrame]:
     """The recorded ``camera.stereo`` frames of ``path``, decoded, in ascending frame id.
 
-    Frames come with their ground truth when the camera sent it (``frame.ground_truth``). Arrival
-    order is put right within ``reorder_window`` frames (the camera publishes in order, so this only
-    matters for a recording merged from several sources). Raises :class:`RecordingError` when the
-    file is not a recording, has no ``camera.stereo`` channel, or a frame does not decode.
+    Arrival order is put right within ``reorder_window`` frames (the camera publishes in order, so
+    this only matters for a recording merged from several sources). Raises :class:`RecordingError`
+    when the file is not a recording, has no ``camera.stereo`` channel, or a frame does not decode.
+    Ground truth travels apart (``camera.truth``): :func:`frames_with_truth` joins it.
     """
+    for frame, _ in _frames(path, reorder_window, truth=False):
+        yield frame
+
+
+def frames_with_truth(path: str | Path, *, reorder_window: int = 32
+                      ) -> Iterator[tuple[m.StereoFrame, m.CameraTruth | None]]:
+    """Like :func:`stereo_frames`, each frame with its ``camera.truth`` message joined by
+    (source, frame id), or None when the recording holds no truth for it (looked for within
+    ``reorder_window`` messages of the frame)."""
+    yield from _frames(path, reorder_window, truth=True)
+
+
+def _frames(path, reorder_window: int, truth: bool) -> Iterator[tuple[m.StereoFrame, m.CameraTruth | None]]:
     if reorder_window < 1:
         raise ValueError(f"reorder_window must be >= 1, got {reorder_window}")
     with open_recording(path) as rec:
         if "camera.stereo" not in rec.streams:
             raise RecordingError(path, f"has no camera.stereo channel (it holds {', '.join(rec.streams)})")
-        pending: list[tuple[int, int, m.StereoFrame]] = []
+        truth = truth and "camera.truth" in rec.streams
+        ready: list[tuple[int, int, m.StereoFrame, m.CameraTruth | None]] = []
         order = itertools.count()
-        for i, msg in enumerate(rec.messages(["camera.stereo"])):
+        waiting: dict[tuple[str, int], m.StereoFrame] = {}  # frames whose truth has not come yet
+        early: dict[tuple[str, int], m.CameraTruth] = {}  # truths whose frame has not come yet
+
+        def done(frame: m.StereoFrame, gt: m.CameraTruth | None):
+            heapq.heappush(ready, (frame.header.frame_id, next(order), frame, gt))
+            while len(ready) > reorder_window:
+                yield heapq.heappop(ready)[2:]
+
+        counts = collections.Counter()
+        for msg in rec.messages(["camera.stereo", "camera.truth"] if truth else ["camera.stereo"]):
+            cls = m.StereoFrame if msg.stream == "camera.stereo" else m.CameraTruth
             try:
-                frame = decode(msg.payload, m.StereoFrame)
+                item = decode(msg.payload, cls)
             except ProtoError as exc:
-                raise RecordingError(path, f"camera.stereo message {i} does not decode: {exc}") from None
-            heapq.heappush(pending, (frame.header.frame_id, next(order), frame))
-            if len(pending) > reorder_window:
-                yield heapq.heappop(pending)[2]
-        while pending:
-            yield heapq.heappop(pending)[2]
+                raise RecordingError(path, f"{msg.stream} message {counts[msg.stream]} does not decode: {exc}") from None
+            counts[msg.stream] += 1
+            key = (item.header.source, item.header.frame_id)
+            if cls is m.CameraTruth:
+                if key in waiting:
+                    yield from done(waiting.pop(key), item)
+                else:
+                    early[key] = item
+                    while len(early) > reorder_window:  # truth of a frame the recording lacks
+                        early.pop(next(iter(early)))
+            elif not truth or key in early:
+                yield from done(item, early.pop(key, None))
+            else:
+                waiting[key] = item
+                while len(waiting) > reorder_window:  # the oldest frame's truth is not coming
+                    yield from done(waiting.pop(next(iter(waiting))), None)
+        for frame in waiting.values():
+            yield from done(frame, None)
+        while ready:
+            yield heapq.heappop(ready)[2:]

@@ -32,7 +32,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="speed: 1 as recorded (default), 2 twice as fast, 0 as fast as possible")
     parser.add_argument("--streams", default=None, metavar="A,B,...",
                         help="streams to publish (default every recorded stream but status), "
-                             "e.g. camera.stereo to feed a running `lostcargo up --no-camera`")
+                             "e.g. camera.stereo,camera.frame to feed a running `lostcargo up --no-camera`")
     parser.add_argument("--wait", type=float, default=10.0, metavar="S",
                         help="seconds to wait for a subscriber before publishing (default 10)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")

@@ -48,8 +48,12 @@ def to_grey(image: np.ndarray, name: str = "image", scale: float | None = None) 
 
 
 def pair_to_grey(left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Both images of a pair to uint8 grey with one common scale (16-bit inputs)."""
-    if left.shape != right.shape:
+    """Both images of a pair to uint8 grey with one common scale (16-bit inputs).
+
+    Either image may already be grey (H, W) (the camera's ``right_grey`` option sends the right one
+    so, made by :func:`to_grey`, which leaves a grey uint8 image as it is: the result is the same).
+    """
+    if left.shape[:2] != right.shape[:2]:
         raise ValueError(f"left {left.shape} and right {right.shape} differ in shape")
     if left.dtype != right.dtype:
         raise ValueError(f"left {left.dtype} and right {right.dtype} differ in dtype")

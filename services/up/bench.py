@@ -23,51 +23,50 @@ from tqdm import tqdm
 from proto import ProtoError
 from proto import messages as m
 from proto import streams
-from proto.codec import decode_obj
 from proto.schema import decode
 from services.bench.up_process import UpProcess
 from services.common.bus import BusOptions, open_session
+from services.common.runtime import process_threads
 
 
-DATA_STREAMS = [name for name, st in streams.STREAMS.items() if st.message is not None and st.producer != "*"
-                and name != "config"]
+# what the bench itself subscribes to: small messages only, so listening costs the system nothing
+# noticeable (the bytes every stream carries come from the publishers' own counters, status bytes_out)
+CAMERA_STREAM, FUSED_STREAM = "camera.frame", "fusion.stixels"
 
 
 class _Listener:
-    """What the bench hears on the bus: camera frames, fused frames, every data stream's bytes, the
-    processes' own status messages and the drop records (arrival times on the monotonic clock)."""
+    """What the bench hears on the bus: camera frames (their camera.frame announcements), fused
+    frames, the processes' own status messages and the drop records (arrival times on the monotonic
+    clock)."""
 
     def __init__(self, hub: str, vehicle: str = streams.DEFAULT_VEHICLE):
         self.session = open_session(BusOptions(connect=[hub], vehicle=vehicle))
         self.lock = threading.Lock()
         self.camera: list[tuple[float, int, tuple[int, int]]] = []
         self.fused: list[tuple[float, int, int, bool, list[str]]] = []  # (at, frame_id, latency_ns, degraded, missing)
-        self.bytes: list[tuple[float, str, int]] = []  # (at, stream, payload bytes)
         self.status: list[tuple[float, m.Status]] = []
         self.dropped: list[tuple[float, str, str]] = []  # (at, stage, reason)
-        self.subs = [self.session.declare_subscriber(streams.key(vehicle, n), self._on_data(n)) for n in DATA_STREAMS]
-        self.subs += [self.session.declare_subscriber(streams.pattern(vehicle, "status"), self._on_status),
-                      self.session.declare_subscriber(streams.pattern(vehicle, "dropped"), self._on_dropped)]
+        self.subs = [self.session.declare_subscriber(streams.key(vehicle, CAMERA_STREAM), self._on_data(CAMERA_STREAM)),
+                     self.session.declare_subscriber(streams.key(vehicle, FUSED_STREAM), self._on_data(FUSED_STREAM)),
+                     self.session.declare_subscriber(streams.pattern(vehicle, "status"), self._on_status),
+                     self.session.declare_subscriber(streams.pattern(vehicle, "dropped"), self._on_dropped)]
 
     def _on_data(self, name: str):
         def callback(sample) -> None:
             payload = sample.payload.to_bytes()
             at = time.monotonic()
-            with self.lock:
-                self.bytes.append((at, name, len(payload)))
-            if name == "camera.stereo":
+            if name == CAMERA_STREAM:
                 self._on_camera(payload, at)
-            elif name == "fusion.stixels":
+            else:
                 self._on_fused(payload, at)
         return callback
 
     def _on_camera(self, payload: bytes, at: float) -> None:
         try:
-            obj = decode_obj(payload)
-            shape = tuple(obj["left"].shape[:2])
-            fid = int(obj["header"]["frame_id"])
-        except (ProtoError, KeyError, TypeError, AttributeError):
+            info = decode(payload, m.FrameInfo)
+        except ProtoError:
             return
+        shape, fid = (info.camera.height, info.camera.width), info.header.frame_id
         with self.lock:
             self.camera.append((at, fid, shape))
 
@@ -124,13 +123,20 @@ def _newest_before(status: list, t: float) -> dict[str, m.Status]:
     return out
 
 
-def stage_table(status: list, bytes_seen: list, dropped: list, camera: list, t0: float, t1: float) -> dict:
+def stage_table(status: list, dropped: list, camera: list, t0: float, t1: float) -> dict:
     """Per process, over [t0, t1): CPU ms per camera frame (from each process's own CPU counter in
-    its status), queue drops and drop records; per stream, bus bytes per camera frame."""
+    its status), queue drops and drop records; per stream, the bytes its publishers put on the bus
+    per camera frame (their status ``bytes_out`` counters)."""
     first, last = _newest_before(status, t0), _newest_before(status, t1)
     frames = max(sum(1 for c in camera if t0 <= c[0] < t1), 1)
     stages = {}
+    per_stream = collections.Counter()
     for name, end in sorted(last.items()):
+        start = first.get(name)
+        if start is not None and start.pid == end.pid:
+            b0, b1 = start.extra.get("bytes_out") or {}, end.extra.get("bytes_out") or {}
+            for stream_name, n in b1.items():
+                per_stream[stream_name] += n - b0.get(stream_name, 0)
         start = first.get(name)
         if start is None or start.pid != end.pid or "cpu_s" not in end.extra or "cpu_s" not in start.extra:
             continue  # restarted inside the span, or a process that does not report its CPU
@@ -139,14 +145,11 @@ def stage_table(status: list, bytes_seen: list, dropped: list, camera: list, t0:
         stages[name] = {"cpu_ms_per_camera_frame": round(1e3 * cpu_s / frames, 1),
                         "cpu_share_of_one_core": round(cpu_s / span_s, 3),
                         "frames_dropped": end.frames_dropped - start.frames_dropped}
-    per_stream = collections.Counter()
-    for at, name, n in bytes_seen:
-        if t0 <= at < t1:
-            per_stream[name] += n
     reasons = collections.Counter(f"{stage}: {reason}" for at, stage, reason in dropped if t0 <= at < t1)
     return {"stages": stages,
             "stage_cpu_ms_per_camera_frame_sum": round(sum(v["cpu_ms_per_camera_frame"] for v in stages.values()), 1),
-            "bus_kb_per_frame": {k: round(v / frames / 1e3, 1) for k, v in sorted(per_stream.items())},
+            "bus_kb_per_frame": {k: round(v / frames / 1e3, 1) for k, v in sorted(per_stream.items()) if v},
+            "bus_mb_per_frame_total": round(sum(per_stream.values()) / frames / 1e6, 2),
             "drop_reasons": dict(reasons.most_common(12))}
 
 
@@ -200,6 +203,7 @@ def bench_pipeline(window_s: float = 10.0, repeats: int = 3, warmup_s: float = 5
     with UpProcess(width=width, height=height, rate_hz=rate_hz, sets=sets, start_timeout_s=start_timeout_s,
                    source=source) as up:
         cached = up.wait_ready()
+        load_start = [round(x, 2) for x in os.getloadavg()]
         listener = _Listener(up.hub)
         try:
             time.sleep(warmup_s)  # also: every process's status heard before the first window opens
@@ -210,14 +214,15 @@ def bench_pipeline(window_s: float = 10.0, repeats: int = 3, warmup_s: float = 5
             listener.close()
     with listener.lock:
         fused, camera = list(listener.fused), list(listener.camera)
-        table = stage_table(list(listener.status), list(listener.bytes), list(listener.dropped), camera,
+        table = stage_table(list(listener.status), list(listener.dropped), camera,
                             windows[0][0], windows[-1][1])
     out = summarise(fused, camera, windows, status, rate_hz, window_s)
     cores = os.cpu_count() or 1
     total = table["stage_cpu_ms_per_camera_frame_sum"]
     return {**out, "source": source, "camera_frames_cached": cached, **table,
             "cpu_bound_fps": round(1e3 * cores / total, 2) if total else None, "cores": cores,
-            "load_avg_1m": round(os.getloadavg()[0], 2), "target_fused_fps": 15.0 if width >= 2048 else 22.0}
+            "load_avg_1m": round(os.getloadavg()[0], 2), "load_avg_at_start": load_start,
+            "threads_per_process": process_threads(), "target_fused_fps": 15.0 if width >= 2048 else 22.0}
 
 
 if __name__ == "__main__":

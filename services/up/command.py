@@ -16,6 +16,7 @@ import threading
 
 from proto.streams import GATEWAY_HTTP, HUB_ENDPOINT
 from services.common.bus import BusOptions, open_session
+from services.common.runtime import thread_env
 from services.up.supervisor import ChildSpec, RestartPolicy, Supervisor
 
 log = logging.getLogger("lostcargo.up")
@@ -92,6 +93,7 @@ def build_children(args: argparse.Namespace, services: list[str], log_level: str
     py = [sys.executable, "-m", "services.cli", "--log-level", log_level]
     # --state-dir is the node's state for every child (the gateway's store, the camera's cache)
     env = {"LOSTCARGO_STATE_DIR": str(args.state_dir)} if args.state_dir else {}
+    env.update(thread_env())  # every child's thread pools sized in one place (services.common.runtime)
     vehicle = ["--vehicle", args.vehicle] if args.vehicle else []
     hub_host, hub_port = parse_endpoint(args.hub)
     children = [ChildSpec("router", [*py, "router", "--listen", args.hub],

@@ -1,7 +1,5 @@
 """The fusion node driven in-process with an injected session that records what it publishes."""
 
-import numpy as np
-
 from proto import messages as m
 from services.fusion.config import FusionConfig
 from services.fusion.node import FusionNode
@@ -10,8 +8,8 @@ from tests.common.recording import RecordingSession
 
 
 def camera_frame(fid):
-    img = np.zeros((IN_H, IN_W, 3), np.uint8)
-    return m.StereoFrame(header=m.Header("t", fid, 123), camera=CAM_IN, left=img, right=img)
+    """What the fusion hears of a camera frame: its camera.frame announcement (no pixels)."""
+    return m.FrameInfo(header=m.Header("t", fid, 123), camera=CAM_IN)
 
 
 STREAM = {"disparity": "stereo.disparity", "heatmap": "uon.heatmap", "uon": "uon.stixels", "fpht": "fpht.stixels"}
@@ -24,7 +22,7 @@ def test_every_camera_frame_yields_one_fused_frame_or_one_drop():
     node.clock = lambda: now[0]  # the join's deadlines run on this clock
     node.setup()
     for fid in (1, 2, 3):
-        node.handle("camera.stereo", camera_frame(fid))
+        node.handle("camera.frame", camera_frame(fid))
     for part, msg in messages(1).items():
         node.handle(STREAM[part], msg)  # frame 1 complete: published at once
     assert [f.header.frame_id for f in session.of("fusion/stixels", m.StixelFrame)] == [1]

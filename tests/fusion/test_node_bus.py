@@ -32,7 +32,7 @@ def test_fusion_process_joins_frames_and_names_what_is_missing(router, procs, se
         session.declare_subscriber(streams.pattern("ego", "status", service="fusion"), keep(status, m.Status)),
     ]
     pubs = {name: session.declare_publisher(streams.key("ego", name))
-            for name in ("camera.stereo", *STREAM.values())}
+            for name in ("camera.frame", *STREAM.values())}
     proc = procs.lostcargo("fusion", "service", "fusion", "--connect", router, "--set", "deadline_ms=300")
     try:
         wait_for(lambda: status, timeout=30, what="fusion status")
@@ -41,13 +41,13 @@ def test_fusion_process_joins_frames_and_names_what_is_missing(router, procs, se
         probes = iter(range(1000, 10**6))
 
         def probe_answered():
-            pubs["camera.stereo"].put(encode(camera_frame(next(probes))))
+            pubs["camera.frame"].put(encode(camera_frame(next(probes))))
             with lock:
                 return bool(dropped)
 
         wait_for(probe_answered, timeout=20, interval=0.4, what="a probe's drop record")
         for fid in (10, 11, 12):
-            pubs["camera.stereo"].put(encode(camera_frame(fid)))
+            pubs["camera.frame"].put(encode(camera_frame(fid)))
         for part, msg in messages(10).items():
             pubs[STREAM[part]].put(encode(msg))
         for part, msg in messages(11).items():
@@ -55,7 +55,7 @@ def test_fusion_process_joins_frames_and_names_what_is_missing(router, procs, se
                 pubs[STREAM[part]].put(encode(msg))
         # a last header-only frame expires after 10-12: once its drop record is in, whatever
         # fusion would still say about 10-12 has been said
-        pubs["camera.stereo"].put(encode(camera_frame(13)))
+        pubs["camera.frame"].put(encode(camera_frame(13)))
         wait_for(lambda: any(d.header.frame_id == 13 for d in dropped), timeout=10, what="frame 13's drop record")
         assert proc.poll() is None, procs.log("fusion")
         with lock:

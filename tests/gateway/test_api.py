@@ -123,11 +123,17 @@ def test_status_shows_instances_up_then_down(gateway, bus_session):
 
 
 def test_detections_frames_and_metrics(gateway, bus_session):
-    client, _ = gateway
+    client, state = gateway
     assert client.get("/detections/latest").status_code == 404
-    assert client.get("/frames/latest.jpg").status_code == 404
-    for fid in (4, 5):
-        bus_session.put(streams.key("ego", "camera.stereo"), encode(camera_frame(fid, value=40 * fid)))
+    assert client.get("/frames/latest.jpg").status_code == 404  # asking subscribes to camera frames
+    assert state.observer.preview_subscribed
+
+    def frames_sent():
+        for fid in (4, 5):
+            bus_session.put(streams.key("ego", "camera.stereo"), encode(camera_frame(fid, value=40 * fid)))
+        return state.observer.frame(4) is not None
+
+    wait_for(frames_sent, what="camera frames buffered")
     bus_session.put(streams.key("ego", "fusion.stixels"), encode(fused_frame(5, degraded=True)))
     wait_for(lambda: client.get("/detections/latest").status_code == 200, what="fused frame")
     det = client.get("/detections/latest").json()
@@ -151,8 +157,27 @@ def test_detections_frames_and_metrics(gateway, bus_session):
     assert pipe["fused_frames"] == 1 and pipe["last_frame_id"] == 5
 
 
+def test_camera_frames_are_received_only_while_the_preview_is_asked_for(gateway, bus_session):
+    client, state = gateway
+    obs = state.observer
+    assert not obs.preview_subscribed  # nobody asked: the 2 MP frames do not come to the gateway
+    bus_session.put(streams.key("ego", "camera.stereo"), encode(camera_frame(1)))
+    time.sleep(0.3)
+    assert obs.frame() is None
+    wait_for(lambda: (bus_session.put(streams.key("ego", "camera.stereo"), encode(camera_frame(2))),
+                      client.get("/frames/latest.jpg").status_code == 200)[1], what="a frame once asked for")
+    assert obs.preview_subscribed and not obs.expire_preview()  # asked just now: kept
+    assert obs.expire_preview(now=time.monotonic() + obs.preview_idle_s + 1)
+    assert not obs.preview_subscribed and obs.frame() is None  # gone, and the stale frames with it
+    before = obs.preview_subscriptions
+    wait_for(lambda: (bus_session.put(streams.key("ego", "camera.stereo"), encode(camera_frame(3))),
+                      client.get("/frames/latest.jpg").status_code == 200)[1], what="subscribed again")
+    assert obs.preview_subscriptions == before + 1 and obs.frame().frame_id == 3
+
+
 def test_garbage_is_counted_not_fatal(gateway, bus_session):
-    client, _ = gateway
+    client, state = gateway
+    state.observer.want_preview()  # camera frames are received (and judged) while the preview is on
     for name in ("status", "fusion.stixels", "camera.stereo", "dropped", "uon.stixels"):
         s = streams.stream(name)
         k = streams.key("ego", name, **{p: "x" for p in s.parts})

@@ -51,13 +51,29 @@ class TestRoundTrip:
         out = decode_obj(encode_obj({"a": a}))
         np.testing.assert_array_equal(out["a"], a)
 
-    def test_stereo_frame_with_ground_truth(self):
+    def test_camera_truth(self):
         f = _stereo()
-        f.ground_truth = m.GroundTruth(labels=np.ones((32, 64), np.uint8), instances=np.zeros((32, 64), np.int32))
-        g = decode(encode(f), m.StereoFrame)
+        t = m.CameraTruth(header=f.header, labels=np.ones((32, 64), np.uint8), instances=np.zeros((32, 64), np.int32))
+        g = decode(encode(t), m.CameraTruth)
+        assert g.header == f.header
+        np.testing.assert_array_equal(g.labels, t.labels)
+        assert g.disparity is None
+        with pytest.raises(ProtoError) as err:
+            decode(encode(m.CameraTruth(header=f.header, labels=t.labels, instances=np.zeros((16, 64), np.int32))),
+                   m.CameraTruth)
+        assert err.value.kind == "shape"
+
+    def test_stereo_frame_with_a_grey_right_image(self):
+        f = _stereo()
+        grey = np.ascontiguousarray(f.right[:, :, 0])
+        g = decode(encode(m.StereoFrame(header=f.header, camera=f.camera, left=f.left, right=grey)), m.StereoFrame)
+        assert g.right.shape == (32, 64) and g.left.shape == (32, 64, 3)
+        np.testing.assert_array_equal(g.right, grey)
+
+    def test_frame_info(self):
+        f = _stereo()
+        g = decode(encode(m.FrameInfo(header=f.header, camera=f.camera)), m.FrameInfo)
         assert g.header == f.header and g.camera == f.camera
-        np.testing.assert_array_equal(g.ground_truth.labels, f.ground_truth.labels)
-        assert g.ground_truth.disparity is None
 
     def test_stixel_frame(self):
         s = m.StixelFrame.from_columns(_header(), "fpht", 8, {"u": [0, 8], "distance_m": [np.inf, 12.5]},

@@ -29,7 +29,7 @@ def _publishers(session, names):
 def test_recorded_traffic_comes_back_byte_for_byte(router, procs, session, tmp_path):
     out = tmp_path / "drive.mcap"
     rec = procs.lostcargo("record", "record", str(out), "--connect", router, "--duration", "6", "--no-progress")
-    pubs = _publishers(session, ["camera.stereo", "fusion.stixels"])
+    pubs = _publishers(session, ["camera.stereo", "camera.truth", "fusion.stixels"])
     sent = frames.traffic(12)
     for name, _, payload in sent:
         pubs[name].put(payload)
@@ -37,7 +37,7 @@ def test_recorded_traffic_comes_back_byte_for_byte(router, procs, session, tmp_p
     assert "wrote" in procs.log("record")
     with open_recording(out) as r:
         got = [(msg.stream, msg.key, msg.payload) for msg in r.messages()]
-    for name in ("camera.stereo", "fusion.stixels"):
+    for name in ("camera.stereo", "camera.truth", "fusion.stixels"):
         assert [(k, p) for s, k, p in got if s == name] == [(k, p) for s, k, p in sent if s == name]
     assert [f.header.frame_id for f in stereo_frames(out)] == list(range(12))
     with open(out, "rb") as f:

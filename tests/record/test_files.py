@@ -14,7 +14,7 @@ from mcap.writer import Writer
 
 from proto.schema import encode
 from services.record import channels as ch
-from services.record.reader import RecordingError, open_recording, stereo_frames
+from services.record.reader import RecordingError, frames_with_truth, open_recording, stereo_frames
 from services.record.replay_command import due_s
 from services.record.writer import Recorder, part_path
 from tests.conftest import PYTHON, REPO
@@ -39,13 +39,31 @@ def recording(tmp_path):
 def test_payloads_and_frame_order_come_back_unchanged(recording):
     path, items = recording
     with open_recording(path) as rec:
-        assert rec.streams == ["camera.stereo", "fusion.stixels"]
+        assert rec.streams == ["camera.stereo", "camera.truth", "fusion.stixels"]
         got = [(msg.stream, msg.key, msg.payload) for msg in rec.messages()]
     assert got == items
     decoded = list(stereo_frames(path))
     assert [f.header.frame_id for f in decoded] == list(range(6))
-    assert encode(decoded[2]) == items[4][2]
-    assert np.array_equal(decoded[2].ground_truth.instances, frames.stereo(2).ground_truth.instances)
+    assert encode(decoded[2]) == items[6][2]
+    joined = list(frames_with_truth(path))
+    assert [(f.header.frame_id, t.header.frame_id) for f, t in joined] == [(i, i) for i in range(6)]
+    assert np.array_equal(joined[2][1].instances, frames.truth(2).instances)
+
+
+def test_truth_is_joined_by_frame_whatever_the_order(tmp_path):
+    path = tmp_path / "mixed.mcap"
+    items = []
+    for fid in (0, 1, 2, 3):
+        pair = [("camera.stereo", encode(frames.stereo(fid))), ("camera.truth", encode(frames.truth(fid)))]
+        if fid % 2:
+            pair.reverse()  # truth first
+        items += [(name, frames.key(name), p) for name, p in pair if not (fid == 2 and name == "camera.truth")]
+    items.append(("camera.truth", frames.key("camera.truth"), encode(frames.truth(9))))  # a frame not recorded
+    write(path, items, foxglove=False)
+    joined = [(f.header.frame_id, None if t is None else t.header.frame_id) for f, t in frames_with_truth(path)]
+    assert joined == [(0, 0), (1, 1), (2, None), (3, 3)]
+    with open_recording(path) as rec:
+        assert "camera.truth" in rec.streams
 
 
 def test_the_mcap_reader_lists_our_channels_and_the_foxglove_ones(recording):
@@ -54,7 +72,7 @@ def test_the_mcap_reader_lists_our_channels_and_the_foxglove_ones(recording):
         reader = make_reader(f)
         summary = reader.get_summary()
         by_topic = {c.topic: c for c in summary.channels.values()}
-        assert set(by_topic) == {frames.key("camera.stereo"), frames.key("fusion.stixels"),
+        assert set(by_topic) == {frames.key("camera.stereo"), frames.key("camera.truth"), frames.key("fusion.stixels"),
                                  "/foxglove/camera/left", "/foxglove/fusion/stixels"}
         cam = by_topic[frames.key("camera.stereo")]
         assert cam.message_encoding == ch.MESSAGE_ENCODING

@@ -48,7 +48,7 @@ def _record_up(procs, tmp_path):
     _ready(up)
     out = tmp_path / "drive.mcap"
     rec = procs.lostcargo("record", "record", str(out), "--connect", up.hub, "--duration", "10",
-                          "--streams", "camera.stereo,fusion.stixels", "--no-progress")
+                          "--streams", "camera.stereo,camera.frame,fusion.stixels", "--no-progress")
     assert rec.wait(timeout=60) == 0, procs.log("record")
     stop_processes([up.proc], timeout_s=30)
     with open_recording(out) as r:
@@ -78,7 +78,7 @@ def _replay_into_no_camera(procs, tmp_path, recording):
     try:
         # at half the recorded rate: the test compares computation, a loaded machine must not degrade frames
         replay = procs.lostcargo("replay", "replay", str(recording), "--connect", up.hub, "--rate", "0.5",
-                                 "--streams", "camera.stereo", "--no-progress")
+                                 "--streams", "camera.stereo,camera.frame", "--no-progress")
         assert replay.wait(timeout=120) == 0, procs.log("replay")
         last = max(f.header.frame_id for f in decode_cameras(recording))
         # the last frame may end as a drop record on a loaded machine: then what was fused is compared

@@ -6,6 +6,7 @@ import argparse
 
 import pytest
 
+from services.common.runtime import DEFAULT_THREADS, process_threads, thread_env
 from services.up.command import add_arguments, build_children, parse_endpoint, service_sets
 
 
@@ -29,7 +30,21 @@ def test_children_are_hub_first_services_then_gateway():
     assert gateway.argv[gateway.argv.index("gateway"):] == [
         "gateway", "--connect", "tcp/127.0.0.1:7999", "--http", "127.0.0.1:9000", "--state-dir", "/tmp/s",
         "--require", "camera", "--require", "fusion"]
-    assert all(k.env == {"LOSTCARGO_STATE_DIR": "/tmp/s"} for k in kids)
+    # the state dir, and every child's thread pools sized from one place (services.common.runtime)
+    assert all(k.env == {"LOSTCARGO_STATE_DIR": "/tmp/s", **thread_env()} for k in kids)
+    assert kids[1].env["OMP_NUM_THREADS"] == str(process_threads())
+
+
+def test_thread_pools_follow_one_setting(monkeypatch):
+    monkeypatch.setenv("LOSTCARGO_THREADS", "2")
+    assert process_threads() == 2 and thread_env()["NUMBA_NUM_THREADS"] == "2"
+    monkeypatch.setenv("LOSTCARGO_THREADS", "0")  # the libraries' own defaults: nothing is set
+    assert thread_env() == {}
+    monkeypatch.setenv("LOSTCARGO_THREADS", "two")
+    with pytest.raises(ValueError, match="LOSTCARGO_THREADS"):
+        process_threads()
+    monkeypatch.delenv("LOSTCARGO_THREADS")
+    assert process_threads() == DEFAULT_THREADS
 
 
 def test_bad_flags_are_named():

@@ -53,15 +53,17 @@ def test_stage_table_turns_each_process_cpu_counter_into_ms_per_camera_frame():
 
     seen = [(9.9, status("stereo", 9.9, 1.0)), (10.9, status("stereo", 10.9, 1.5)),
             (13.9, status("stereo", 13.9, 2.2, dropped=3)),
+            (9.95, status("camera", 9.95, 0.0, bytes_out={"camera.stereo": 1})),
+            (13.95, status("camera", 13.95, 0.0, bytes_out={"camera.stereo": 30_000_001, "camera.frame": 4000})),
             (9.8, status("uon", 9.8, 5.0)), (13.8, status("uon", 13.8, 6.0)),
             (9.7, status("fpht", 9.7, 0.0, pid=1)), (13.7, status("fpht", 13.7, 9.0, pid=2))]  # restarted
     camera = [(10.0 + 0.4 * k, k, (512, 1024)) for k in range(10)]  # 10 frames in [10, 14)
-    sizes = [(10.0 + 0.4 * k, "camera.stereo", 3_000_000) for k in range(10)] + [(9.0, "camera.stereo", 1)]
     drops = [(11.0, "uon", "skipped: newer frame"), (11.5, "uon", "skipped: newer frame"), (20.0, "fpht", "late")]
-    t = stage_table(seen, sizes, drops, camera, 10.0, 14.0)
+    t = stage_table(seen, drops, camera, 10.0, 14.0)
     assert t["stages"]["stereo"] == {"cpu_ms_per_camera_frame": 120.0, "cpu_share_of_one_core": 0.3, "frames_dropped": 3}
     assert t["stages"]["uon"]["cpu_ms_per_camera_frame"] == 100.0
     assert "fpht" not in t["stages"]  # its counter restarted inside the span: no figure rather than a wrong one
     assert t["stage_cpu_ms_per_camera_frame_sum"] == 220.0
-    assert t["bus_kb_per_frame"] == {"camera.stereo": 3000.0}
+    assert t["bus_kb_per_frame"] == {"camera.stereo": 3000.0, "camera.frame": 0.4}  # bytes since the span began
+    assert t["bus_mb_per_frame_total"] == 3.0
     assert t["drop_reasons"] == {"uon: skipped: newer frame": 2}

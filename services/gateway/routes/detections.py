@@ -33,7 +33,7 @@ async def latest_detections(observer: ObserverDep) -> Response:
 def latest_frame(observer: ObserverDep,
                  frame_id: Annotated[int | None, Query(ge=0, description="this frame if still buffered")] = None,
                  quality: Annotated[int, Query(ge=10, le=95)] = 80) -> Response:
-    frame = observer.frame(frame_id)
+    frame = observer.preview_frame(frame_id)
     if frame is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, "no camera frame has arrived yet")
     try:

@@ -1,0 +1,29 @@
+"""Thread pools per process, set in one place (services.common.runtime.pin_threads)."""
+
+from __future__ import annotations
+
+import os
+
+import cv2
+
+from services.common import runtime
+
+
+def test_pin_threads_sets_opencv_now_and_the_libraries_still_to_load(monkeypatch):
+    for var in runtime._LIBRARY_THREAD_VARS:
+        monkeypatch.delenv(var, raising=False)  # restored afterwards
+    before = cv2.getNumThreads()
+    try:
+        assert runtime.pin_threads(1) == 1
+        assert cv2.getNumThreads() == 1
+        assert all(os.environ[v] == "1" for v in runtime._LIBRARY_THREAD_VARS)
+    finally:
+        cv2.setNumThreads(before)
+
+
+def test_zero_leaves_every_pool_alone(monkeypatch):
+    for var in runtime._LIBRARY_THREAD_VARS:
+        monkeypatch.delenv(var, raising=False)
+    before = cv2.getNumThreads()
+    assert runtime.pin_threads(0) == 0
+    assert cv2.getNumThreads() == before and not any(v in os.environ for v in runtime._LIBRARY_THREAD_VARS)

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from services.fpht import kernels
+
 _NEIGHBOURS = ((0, 1), (1, 0), (1, 1), (1, -1))
 
 
@@ -22,8 +24,10 @@ def _shift(a: np.ndarray, di: int, dj: int, fill) -> np.ndarray:
     return out
 
 
-def label_clusters(points: np.ndarray, disparity: np.ndarray, tol_px: float, tol_rel: float) -> np.ndarray:
-    """(Gi, Gj) int32 cluster labels (−1 where no point); labels are 0..n−1.
+def label_clusters(points: np.ndarray, disparity: np.ndarray, tol_px: float, tol_rel: float,
+                   compiled: bool = True) -> np.ndarray:
+    """(Gi, Gj) int32 cluster labels (−1 where no point); labels are 0..n−1, in the order of each
+    cluster's first cell. ``compiled``: union-find in numba (services.fpht.kernels), the same labels.
 
     Example:
         >>> pts = np.array([[1, 1, 0, 1]], bool)
@@ -31,6 +35,9 @@ def label_clusters(points: np.ndarray, disparity: np.ndarray, tol_px: float, tol
         >>> label_clusters(pts, d, 1.0, 0.0).tolist()
         [[0, 0, -1, 1]]
     """
+    if compiled:
+        return kernels.cluster_labels(np.ascontiguousarray(points, np.bool_),
+                                      np.ascontiguousarray(disparity, np.float32), float(tol_px), float(tol_rel))
     gi, gj = points.shape
     big = np.int64(gi * gj + 1)
     lab = np.where(points, np.arange(gi * gj, dtype=np.int64).reshape(gi, gj), big)

@@ -37,17 +37,23 @@ def _valid_sums(disparity: np.ndarray, grid: Grid, compiled: bool) -> tuple[np.n
 
 
 def initial_disparity(disparity: np.ndarray, grid: Grid, camera: CameraModel, min_valid: float,
-                      compiled: bool = True) -> np.ndarray:
-    """(Gi, Gj) px: mean valid SGM disparity inside each patch, the flat road's where too few are valid."""
+                      compiled: bool = True, sums: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+    """(Gi, Gj) px: mean valid SGM disparity inside each patch, the flat road's where too few are valid.
+
+    ``sums``: the patches' :func:`_valid_sums`, when already known.
+    """
     P = grid.size
-    dsum, n = _valid_sums(disparity, grid, compiled)
+    dsum, n = _valid_sums(disparity, grid, compiled) if sums is None else sums
     road = np.maximum(road_disparity(grid.v_c, camera), 0.0).astype(np.float32)[:, None]
     ok = n >= max(min_valid * P * P, 1.0)
     return np.where(ok, dsum / np.maximum(n, 1), road).astype(np.float32)
 
 
-def sgm_valid_share(disparity: np.ndarray, grid: Grid, compiled: bool = True) -> np.ndarray:
+def sgm_valid_share(disparity: np.ndarray, grid: Grid, compiled: bool = True,
+                    sums: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """(Gi, Gj): share of each patch where SGM has a value (its left-right check passed)."""
+    if sums is not None:
+        return sums[1] / float(grid.size ** 2)
     if compiled:
         return _valid_sums(disparity, grid, True)[1] / float(grid.size ** 2)
     top = int(grid.v_s.min(initial=0))
@@ -101,6 +107,12 @@ def search_rows(camera: CameraModel, cfg: FphtConfig) -> tuple[float, float]:
     return first, last
 
 
+def patch_grid(shape: tuple[int, int], camera: CameraModel, cfg: FphtConfig) -> Grid:
+    """The patch grid of an image of ``shape`` (h, w): the search rows, all columns."""
+    first, last = search_rows(camera, cfg)
+    return make_grid(shape[0], shape[1], first, cfg.patch_size_px, cfg.stride_v_px, cfg.stride_u_px, last)
+
+
 def _refine_above(cfg: FphtConfig) -> float | None:
     if not cfg.second_stage:
         return float("inf")
@@ -108,18 +120,17 @@ def _refine_above(cfg: FphtConfig) -> float | None:
 
 
 def evaluate_patches(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, camera: CameraModel,
-                 cfg: FphtConfig) -> tuple[Grid, PatchStats]:
+                 cfg: FphtConfig, sums: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[Grid, PatchStats]:
     """Grid and per-patch statistics for grey float32 images already at the disparity's size.
 
     With ``cfg.interleave`` the grid's even columns are tested first; the odd columns only in
     the grid rows and beside the columns where an even-column patch is a candidate (first-stage
     T > γ − refine_margin). Untested patches are left out (valid False, T = 0). Obstacles span
     several patches, so this halves the work on a frame with few candidates and loses little.
+    ``sums``: :func:`_valid_sums` on this grid (:func:`patch_grid`), when the caller has them.
     """
-    h, w = disparity.shape
-    first, last = search_rows(camera, cfg)
-    grid = make_grid(h, w, first, cfg.patch_size_px, cfg.stride_v_px, cfg.stride_u_px, last)
-    alpha0 = initial_disparity(disparity, grid, camera, cfg.init_valid_fraction, cfg.compiled)
+    grid = patch_grid(disparity.shape, camera, cfg)
+    alpha0 = initial_disparity(disparity, grid, camera, cfg.init_valid_fraction, cfg.compiled, sums)
     if len(grid.v_s) == 0 or len(grid.u_s) == 0:
         return grid, _empty_stats(grid, alpha0)
     prepared = prepare(left, right, int(grid.v_s.min()), presmooth_sigma=cfg.presmooth_sigma_px,
@@ -235,7 +246,8 @@ def on_tall_surface(u: np.ndarray, width: np.ndarray, v_bot: np.ndarray, disp: n
 
 def _kept_points(points: np.ndarray, stats: PatchStats, cfg: FphtConfig):
     """(rows, cols, cluster label) of the obstacle points in clusters large and confident enough."""
-    labels = label_clusters(points, stats.alpha_o, cfg.cluster_disparity_tol_px, cfg.cluster_disparity_tol_rel)
+    labels = label_clusters(points, stats.alpha_o, cfg.cluster_disparity_tol_px, cfg.cluster_disparity_tol_rel,
+                            cfg.compiled)
     if labels.max(initial=-1) < 0:
         return None
     ii, jj = np.nonzero(labels >= 0)
@@ -342,14 +354,16 @@ class Diagnostics:
 def detect_grid(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, camera: CameraModel,
                 cfg: FphtConfig) -> tuple[dict[str, np.ndarray], Diagnostics]:
     """FPHT stixels and counts on one grid: float32 grey images, disparity and camera of one size."""
-    grid, stats = evaluate_patches(left, right, disparity, camera, cfg)
+    grid = patch_grid(disparity.shape, camera, cfg)
     if len(grid.v_s) == 0 or len(grid.u_s) == 0:
         return make_columns(0), Diagnostics()
+    sums = _valid_sums(disparity, grid, cfg.compiled)
+    grid, stats = evaluate_patches(left, right, disparity, camera, cfg, sums)
     points = obstacle_points(stats, cfg)
     if cfg.min_sgm_valid_share > 0:
         # where SGM's left-right check fails the right camera mostly sees something else
         # (occlusion beside a nearer surface): two bad fits, no decision
-        points &= sgm_valid_share(disparity, grid, cfg.compiled) >= cfg.min_sgm_valid_share
+        points &= sgm_valid_share(disparity, grid, sums=sums) >= cfg.min_sgm_valid_share
     untestable = np.zeros(grid.shape, bool)
     if cfg.visibility:
         road_d = np.maximum(road_disparity(np.arange(disparity.shape[0]), camera), 0.0)

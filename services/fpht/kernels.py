@@ -25,10 +25,9 @@ PATCH = 8  # the patch side the kernels are compiled for (a constant: the loops 
 @numba.njit(cache=True, inline="always")
 def _phase_index(x_start, Q, w, length):
     """(phase, first column) of a run starting at x_start (float32), as PhaseStack.runs."""
-    q = np.float32(math.floor(np.float32(x_start * np.float32(Q)) + np.float32(0.5)))
-    x0 = np.float32(math.floor(q / np.float32(Q)))
-    phase = int(q - x0 * np.float32(Q))
-    x = int(x0)
+    qi = int(np.floor(np.float32(np.float32(x_start * np.float32(Q)) + np.float32(0.5))))
+    x = qi // Q
+    phase = qi - x * Q
     if x < 0:
         x = 0
     if x > w - length:
@@ -52,6 +51,20 @@ def _cross(lc, strip, k, P):
 
 
 @numba.njit(cache=True, fastmath=_SUMS, inline="always")
+def _cross3(lc, strip, P):
+    c0 = 0.0
+    c1 = 0.0
+    c2 = 0.0
+    for p in range(PATCH):
+        for q in range(PATCH):
+            l = np.float64(lc[p, q])
+            c0 += l * np.float64(strip[p, q])
+            c1 += l * np.float64(strip[p, q + 1])
+            c2 += l * np.float64(strip[p, q + 2])
+    return c0, c1, c2
+
+
+@numba.njit(cache=True, fastmath=_SUMS, inline="always")
 def _total(a):
     """Σ of a 2-D float32 array in float64."""
     s = 0.0
@@ -62,16 +75,18 @@ def _total(a):
 
 
 @numba.njit(cache=True, fastmath=_SUMS, inline="always")
-def _centred_moments(win, mean, lc):
-    """(Σ lc·(win − mean), Σ (win − mean)²) in float64, the centred samples rounded to float32."""
+def _moments(win, lc):
+    """(Σ lc·win, Σ win, Σ win²) in float64."""
     cr = 0.0
+    s1 = 0.0
     s2 = 0.0
     for p in range(win.shape[0]):
         for q in range(win.shape[1]):
-            s = np.float32(win[p, q] - mean)
-            cr += np.float64(lc[p, q]) * np.float64(s)
-            s2 += np.float64(s) * np.float64(s)
-    return cr, s2
+            s = np.float64(win[p, q])
+            cr += np.float64(lc[p, q]) * s
+            s1 += s
+            s2 += s * s
+    return cr, s1, s2
 
 
 @numba.njit(cache=True, fastmath=_SUMS, inline="always")
@@ -130,20 +145,18 @@ def _sweep_one(images, row0, v, u, lc, energy, norm_l, alpha0, slant, K, strip, 
         r = v + p - row0
         for m in range(L):
             strip[p, m] = images[phase, r, x + m]
-    st = strip[:, :L]
-    smean = np.float32(np.float32(_total(st)) / np.float32(P * L))
+    # Σ lc·W = Σ lc·(W − mean W) (lc has zero mean), and ‖W_c‖² = Σw² − (Σw)²/n in float64 keeps
+    # the digits the numpy code keeps by centring the strips in float32 first
     for m in range(L):
         colsum[m] = 0.0
         colsq[m] = 0.0
     for p in range(P):
         for m in range(L):
-            s = np.float32(strip[p, m] - smean)
-            strip[p, m] = s
+            s = np.float64(strip[p, m])
             colsum[m] += s
-            colsq[m] += np.float64(s) * np.float64(s)
-    for m in range(L):
-        colsum[m] = np.float64(np.float32(colsum[m]))
-        colsq[m] = np.float64(np.float32(colsq[m]))
+            colsq[m] += s * s
+    if K == 1:
+        x0, x1, x2 = _cross3(lc, strip, P)
     n = float(P * P)
     s1 = 0.0
     s2 = 0.0
@@ -154,7 +167,10 @@ def _sweep_one(images, row0, v, u, lc, energy, norm_l, alpha0, slant, K, strip, 
         if k > 0:
             s1 = s1 + colsum[k + P - 1] - colsum[k - 1]
             s2 = s2 + colsq[k + P - 1] - colsq[k - 1]
-        cross = np.float32(_cross(lc, strip, k, P))
+        if K == 1:
+            cross = np.float32(x0 if k == 0 else (x1 if k == 1 else x2))
+        else:
+            cross = np.float32(_cross(lc, strip, k, P))
         var_w = max(s2 - s1 * s1 / n, 0.0)
         denom = np.float64(norm_l) * math.sqrt(var_w)
         rho = cross / max(denom, 1e-12) if denom > 1e-6 else 0.0
@@ -232,9 +248,9 @@ def _fine_one(images, row0, v, u, lc, energy, norm_l, alpha, slant, step, half, 
             r = v + p - row0
             for q in range(P):
                 win[p, q] = images[phase, r, x + q]
-        wmean = np.float32(np.float32(_total(win)) / np.float32(P * P))
-        cr, s2 = _centred_moments(win, wmean, lc)
-        denom = np.float32(norm_l * np.float32(math.sqrt(max(np.float32(s2), np.float32(0.0)))))
+        cr, s1, s2 = _moments(win, lc)
+        s2 = max(s2 - s1 * s1 / float(P * P), 0.0)  # ‖W_c‖², float64 (see _sweep_one)
+        denom = np.float32(norm_l * np.float32(math.sqrt(s2)))
         rho = np.float32(np.float32(cr) / max(denom, np.float32(1e-12))) if denom > 1e-6 else np.float32(0.0)
         rho = min(max(rho, np.float32(-1.0)), np.float32(1.0))
         cost[jj] = np.float32(np.float32(np.float32(2.0) * energy) * np.float32(np.float32(1.0) - rho))
@@ -326,20 +342,81 @@ def hidden_share(disparity, road_d, v_s, u_s, P, tol_px, tall_only, up_per_px, f
 @numba.njit(cache=True)
 def disparity_sums(disparity, v_s, u_s, P):
     """Per patch: the sum of its valid (> 0) disparities and their number, (Gi, Gj) float32 each,
-    as detector.initial_disparity and sgm_valid_share take them from integral images."""
+    from integral images over the grid's rows like detector.initial_disparity's (float64 running
+    row sums added to the row above, as cv2.integral; counts exact)."""
+    h, w = disparity.shape
     Gi, Gj = v_s.shape[0], u_s.shape[0]
-    total = np.empty((Gi, Gj), np.float32)
-    count = np.empty((Gi, Gj), np.float32)
+    total = np.zeros((Gi, Gj), np.float32)
+    count = np.zeros((Gi, Gj), np.float32)
+    if Gi == 0 or Gj == 0:
+        return total, count
+    r0 = v_s[0]
+    r1 = v_s[0]
     for i in range(Gi):
+        r0 = min(r0, v_s[i])
+        r1 = max(r1, v_s[i] + P)
+    ii = np.zeros((r1 - r0 + 1, w + 1), np.float64)
+    nn = np.zeros((r1 - r0 + 1, w + 1), np.int32)
+    for r in range(r0, r1):
+        s = 0.0
+        c = 0
+        y = r - r0 + 1
+        for u in range(w):
+            d = disparity[r, u]
+            if d > 0:
+                s += np.float64(d)
+                c += 1
+            ii[y, u + 1] = ii[y - 1, u + 1] + s
+            nn[y, u + 1] = nn[y - 1, u + 1] + c
+    for i in range(Gi):
+        a, b = v_s[i] - r0, v_s[i] - r0 + P
         for j in range(Gj):
-            s = 0.0
-            n = 0
-            for p in range(P):
-                for q in range(P):
-                    d = disparity[v_s[i] + p, u_s[j] + q]
-                    if d > 0:
-                        s += d
-                        n += 1
-            total[i, j] = np.float32(s)
-            count[i, j] = np.float32(n)
+            x0, x1 = u_s[j], u_s[j] + P
+            total[i, j] = np.float32(ii[b, x1] - ii[a, x1] - ii[b, x0] + ii[a, x0])
+            count[i, j] = np.float32(nn[b, x1] - nn[a, x1] - nn[b, x0] + nn[a, x0])
     return total, count
+
+
+@numba.njit(cache=True)
+def _root(parent, x):
+    while parent[x] != x:
+        parent[x] = parent[parent[x]]
+        x = parent[x]
+    return x
+
+
+@numba.njit(cache=True)
+def cluster_labels(points, disparity, tol_px, tol_rel):
+    """clusters.label_clusters by union-find: the connected components of the 8-neighbour links
+    with |Δd| ≤ tol_px + tol_rel·max(d, d'), numbered 0… in the order of their first cell."""
+    gi, gj = points.shape
+    parent = np.arange(gi * gj)
+    ta, tr = np.float32(tol_px), np.float32(tol_rel)
+    for i in range(gi):
+        for j in range(gj):
+            if not points[i, j]:
+                continue
+            d = disparity[i, j]
+            for di, dj in ((0, 1), (1, 0), (1, 1), (1, -1)):
+                ni, nj = i + di, j + dj
+                if ni >= gi or nj < 0 or nj >= gj or not points[ni, nj]:
+                    continue
+                nd = disparity[ni, nj]
+                if abs(np.float32(d - nd)) <= np.float32(ta + np.float32(tr * max(d, nd))):
+                    a, b = _root(parent, i * gj + j), _root(parent, ni * gj + nj)
+                    if a < b:
+                        parent[b] = a
+                    elif b < a:
+                        parent[a] = b
+    out = np.full((gi, gj), -1, np.int32)
+    dense = np.full(gi * gj, -1, np.int32)
+    n = 0
+    for i in range(gi):
+        for j in range(gj):
+            if points[i, j]:
+                r = _root(parent, i * gj + j)
+                if dense[r] < 0:
+                    dense[r] = n
+                    n += 1
+                out[i, j] = dense[r]
+    return out

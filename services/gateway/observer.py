@@ -34,8 +34,10 @@ from services.gateway.prepared import dumps
 
 log = logging.getLogger(__name__)
 
-# streams whose header age and compute time the gateway measures (the per-stage latencies)
-STAGE_STREAMS = ("stereo.disparity", "uon.heatmap", "uon.stixels", "fpht.stixels", "fusion.stixels")
+# streams whose header age and compute time the gateway measures (the per-stage latencies): the
+# stixel streams, a few kB a frame. The disparity and the heat map (megabytes a frame) are not
+# received; their handler times are in the stereo and uon processes' own status (latency p50/p95).
+STAGE_STREAMS = ("uon.stixels", "fpht.stixels", "fusion.stixels")
 SUPERVISOR = "supervisor"
 GATEWAY = "gateway"
 _MAX_REASONS = 64  # distinct drop reasons kept per stage; later ones are pooled

@@ -18,7 +18,7 @@ import numpy as np
 # colour per method (BGR), stable across plots
 PALETTE = {
     "fpht": (200, 110, 30), "uon": (40, 160, 40), "fusion-and": (160, 60, 160), "fusion-or": (30, 140, 230),
-    "fusion-prob": (30, 30, 220), "fusion-prob-shrink": (120, 40, 200), "stixels": (120, 120, 120), "semantic-stixels": (150, 150, 40),
+    "fusion-prob": (30, 30, 220), "fusion-prob-paper": (120, 40, 200), "stixels": (120, 120, 120), "semantic-stixels": (150, 150, 40),
 }
 _FALLBACK = [(90, 60, 20), (20, 90, 160), (100, 20, 90), (0, 120, 120)]
 _FONT = cv2.FONT_HERSHEY_SIMPLEX

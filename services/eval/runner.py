@@ -33,7 +33,7 @@ METHOD_INFO = {
     "fusion-and": ("Fusion-AND", True, True),
     "fusion-or": ("Fusion-OR", True, True),
     "fusion-prob": ("Fusion-Prob", True, True),
-    "fusion-prob-shrink": ("Fusion-Prob, prior to neutral (ours)", True, True),
+    "fusion-prob-paper": ("Fusion-Prob, paper's fusion settings", True, True),
 }
 # the paper's Table I: detection rate %, FP per frame, % frames with FP
 PAPER_TABLE = {

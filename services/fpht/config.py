@@ -58,13 +58,14 @@ class FphtConfig(BaseModel):
     min_sgm_valid_share: float = Field(0.5, ge=0, le=1,
                                        description="obstacle points need SGM values on this share of the patch")
     gamma: float = Field(
-        160.0, ge=-1000.0, le=10000.0,
+        16.0, ge=-1000.0, le=10000.0,
         description="decision threshold on T = (SSD_f - SSD_o)/σ_r²; obstacle where T > gamma. The working "
-                    "point: the smallest γ of 9, 16, 25, 40, 60, 80, 100, 130, 160 whose false positives stay "
-                    "at or below 0.5 per frame on 40 held-out rendered frames (2048×1024, train split, seeds "
-                    "4242 and 4343; `python -m services.fpht.tune --data data/tune2048 --split train "
-                    "--gammas …`), never the test split: 160 (17 % detection at 0.35 FP per frame there; "
-                    "γ = 16: 45 % at 2.05; services/fpht/MODEL.md §9)")
+                    "point is chosen with the fusion, by the figure Table I reports: of γ = 9, 16, 25, 40, 80, 160 "
+                    "and the fusion settings tried on 40 held-out rendered frames (2048×1024, train split, seeds "
+                    "4242 and 4343; `python -m services.fusion.tune --data data/tune2048 --split train`), never "
+                    "the test split, γ = 16 gives the best Fusion-Prob at ≤ 0.5 FP per frame (39.7 %, as γ = 9 at "
+                    "more FPHT work). FPHT alone is then at 44.8 % detection and 2.05 FP per frame there; its own "
+                    "≤ 0.5 FP point is γ = 160 (17.2 %; `python -m services.fpht.tune`, services/fpht/MODEL.md §8)")
     noise_sigma: float | None = Field(None, gt=0, le=64,
                                       description="grey-level noise σ of one image; None = estimated per frame")
     noise_sigma_min: float = Field(1.0, gt=0, le=64, description="floor of the estimated σ, grey levels")

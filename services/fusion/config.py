@@ -8,6 +8,9 @@ from pydantic import BaseModel, ConfigDict, Field
 
 
 class FusionConfig(BaseModel):
+    """Defaults: the paper's constants except p_fpht_missing and the point prior, which were chosen
+    with FPHT's γ on held-out renders by ``python -m services.fusion.tune`` (README, Table I)."""
+
     model_config = ConfigDict(extra="forbid")
 
     # correspondence of a UON and an FPHT stixel: intersection over the smaller area
@@ -23,11 +26,16 @@ class FusionConfig(BaseModel):
         "nonfree", description="eq. 3: nonfree = p(obstacle) + p(background) (the paper); obstacle = p(obstacle) "
                                "alone, so what UON calls background counts against an obstacle")
     # eq. 4 and the clustering prior multiplied onto it
-    p_fpht_missing: float = Field(0.5, gt=0.0, lt=1.0, description="p(S_FPHT) where no FPHT stixel exists")
+    p_fpht_missing: float = Field(0.3, gt=0.0, lt=1.0,
+                                  description="p(S_FPHT) where no FPHT stixel exists: FPHT tested the patch and "
+                                              "found no obstacle (0.3 tuned with services.fusion.tune; the paper "
+                                              "leaves it open, PAPER_FUSION reads it as neutral 0.5)")
     fpht_prior_mode: Literal["multiply", "shrink"] = Field(
         "multiply", description="multiply: p = eq.4 · prior (the paper); shrink: p = 0.5 + (eq.4 - 0.5) · prior, "
                                 "a weak cluster then counts as no evidence instead of evidence of free space")
-    prior_points_turn: float = Field(10.0, ge=0.0, description="point count where the FPHT prior is 0.5")
+    # the paper's 10 points were for its grid; our FPHT stixels from true obstacles have a median of
+    # 4 points at 2048 px, so the point prior only discounts single points (tuned, services.fusion.tune)
+    prior_points_turn: float = Field(0.0, ge=0.0, description="point count where the FPHT prior is 0.5")
     prior_points_scale: float = Field(3.0, gt=0.0, description="sigmoid scale of the point-count prior, points")
     prior_height_turn_m: float = Field(0.10, ge=0.0, description="stixel height where the FPHT prior is 0.5, m")
     prior_height_scale_m: float = Field(0.03, gt=0.0, description="sigmoid scale of the height prior, m")
@@ -46,3 +54,14 @@ class FusionConfig(BaseModel):
     # node: join of the four inputs by frame_id
     deadline_ms: float = Field(600.0, gt=0.0, le=10_000.0, description="wait for missing inputs, ms after the first (FPHT runs after SGM: at 250 ms 97 % of frames were degraded on 2 cores)")
     max_pending_frames: int = Field(32, ge=1, le=1024, description="frames held open at once; older ones are closed")
+
+
+# The paper's fusion (§III-C read as in services/fusion/core.py, with its constants): every field the
+# tuned defaults above may depart from. `lostcargo eval` reports it beside the defaults, fused from the
+# same channel messages ("Fusion-Prob, paper's fusion").
+PAPER_FUSION: dict = {
+    "duplicates": "fpht", "uon_cue": "nonfree", "p_prior": 0.5, "p_thresh": 0.7, "p_fpht_missing": 0.5,
+    "fpht_prior_mode": "multiply", "prior_points_turn": 10.0, "prior_points_scale": 3.0,
+    "prior_height_turn_m": 0.10, "prior_height_scale_m": 0.03, "sigma_d_px": 1.0, "p_clip": 1e-4,
+    "corridor_free_min": 0.0,
+}

@@ -16,7 +16,8 @@ Reading of the equations:
 * **eq. 4** (FPHT): ``llr`` is the stixel's mean log likelihood ratio with the sign convention
   ``llr = log L(free) - log L(obstacle)`` (negative for obstacles), so ``1 / (1 + exp(llr))`` is
   high on obstacles. It is multiplied by the clustering prior
-  ``σ((n - n₀)/s_n) · σ((h - h₀)/s_h)`` with turning points n₀ = 10 points and h₀ = 10 cm.
+  ``σ((n - n₀)/s_n) · σ((h - h₀)/s_h)``; the paper's turning points are n₀ = 10 points and h₀ = 10 cm,
+  ours n₀ = 0 (tuned on held-out frames, see :mod:`services.fusion.tune`).
   Stixels without an FPHT part get the neutral ``p_fpht_missing`` = 0.5. With
   ``fpht_prior_mode = "shrink"`` the prior instead pulls eq. 4 towards 0.5
   (``0.5 + (p - 0.5)·prior``): a weak cluster is then no evidence rather than evidence of free space.
@@ -202,8 +203,11 @@ def fpht_prior(n_points, height_m, cfg: FusionConfig = FusionConfig()) -> np.nda
             * _sigmoid((np.asarray(height_m, np.float64) - cfg.prior_height_turn_m) / cfg.prior_height_scale_m))
 
 
-def p_fpht(cols: dict, cfg: FusionConfig = FusionConfig()) -> np.ndarray:
-    """Eq. 4 times the prior for stixels with the FPHT channel bit; ``p_fpht_missing`` elsewhere."""
+def p_fpht(cols: dict, cfg: FusionConfig = FusionConfig(), fpht_ran: bool = True) -> np.ndarray:
+    """Eq. 4 times the prior for stixels with the FPHT channel bit; elsewhere ``p_fpht_missing``
+    (FPHT tested there and found nothing), or neutral 0.5 when FPHT's stixels did not arrive."""
+    if not fpht_ran:
+        return np.full(count(cols), 0.5)
     llr = np.clip(cols["llr"].astype(np.float64), -50.0, 50.0)
     eq4 = 1.0 / (1.0 + np.exp(llr))
     prior = fpht_prior(cols["n_points"], cols["height_m"], cfg)
@@ -257,7 +261,7 @@ def combine(cues: list[np.ndarray], p_prior: float, p_clip: float = 1e-4) -> np.
 
 
 def fuse_prob(uon: dict, fpht: dict, probs: np.ndarray | None, disparity: np.ndarray | None,
-              camera: CameraModel, cfg: FusionConfig = FusionConfig()) -> dict:
+              camera: CameraModel, cfg: FusionConfig = FusionConfig(), fpht_ran: bool = True) -> dict:
     """The OR candidates with ``p_uon``, ``p_fpht``, ``p_disp`` and the fused ``confidence``.
 
     No threshold is applied: ``above_threshold(out, cfg.p_thresh)`` is the reported set. A missing
@@ -279,18 +283,19 @@ def fuse_prob(uon: dict, fpht: dict, probs: np.ndarray | None, disparity: np.nda
         >>> disp = np.zeros((40, 100), np.float32); disp[20:30, 10:14] = 8.0
         >>> out = fuse_prob(uon, make_columns(0), probs, disp, cam)
         >>> [round(float(out[k][0]), 3) for k in ("p_uon", "p_fpht", "p_disp", "confidence")]
-        [0.8, 0.5, 0.622, 0.868]
+        [0.8, 0.3, 0.622, 0.739]
     """
-    return score_candidates(fuse_or(uon, fpht, cfg), probs, disparity, camera, cfg)
+    return score_candidates(fuse_or(uon, fpht, cfg), probs, disparity, camera, cfg, fpht_ran=fpht_ran)
 
 
 def score_candidates(cands: dict, probs: np.ndarray | None, disparity: np.ndarray | None,
                      camera: CameraModel | None, cfg: FusionConfig = FusionConfig(),
-                     grid_cols: dict | None = None) -> dict:
+                     grid_cols: dict | None = None, fpht_ran: bool = True) -> dict:
     """Cues and fused confidence of given candidates (a copy of ``cands`` with the four fields set).
 
     ``grid_cols`` are the same candidates on the grid of ``probs`` / ``disparity`` when ``cands``
     themselves are in other pixels (the node keeps input-image geometry and scores on the grid).
+    ``fpht_ran`` False: FPHT's stixels did not arrive for this frame, so its cue is neutral.
     """
     grid = cands if grid_cols is None else grid_cols
     if count(grid) != count(cands):
@@ -306,7 +311,7 @@ def score_candidates(cands: dict, probs: np.ndarray | None, disparity: np.ndarra
     if n == 0:
         return cands
     pu = p_uon(grid, probs, cfg.uon_cue) if probs is not None else np.full(n, 0.5)
-    pf = p_fpht(cands, cfg)
+    pf = p_fpht(cands, cfg, fpht_ran)
     pd = p_disp(grid, disparity, camera, cfg) if disparity is not None else np.full(n, 0.5)
     cands["p_uon"] = pu.astype(np.float32)
     cands["p_fpht"] = pf.astype(np.float32)

@@ -82,7 +82,7 @@ def fuse(parts: dict, missing: list[str], cfg: FusionConfig) -> Fused:
     in_w = _input_width(parts) or grid_w
     scale = (in_w / grid_w) if (in_w and grid_w) else 1.0
     grid = scale_columns(cands, 1.0 / scale) if scale != 1.0 else cands
-    scored = core.score_candidates(cands, probs, disparity, camera, cfg, grid_cols=grid)
+    scored = core.score_candidates(cands, probs, disparity, camera, cfg, grid_cols=grid, fpht_ran="fpht" in parts)
     in_corridor = np.ones(len(scored["u"]), bool)
     if cfg.corridor_free_min > 0 and probs is not None:
         in_corridor = core.foot_free_share(grid, probs, cfg.corridor_rows) >= cfg.corridor_free_min

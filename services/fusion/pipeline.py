@@ -22,14 +22,13 @@ import numpy as np
 from proto import messages as m
 from services.common.stixels import make_columns, scale_columns
 from services.fusion import core
-from services.fusion.config import FusionConfig
+from services.fusion.config import PAPER_FUSION, FusionConfig
 from services.fusion.frame import CAMERA_PART, Fused, columns_of, fuse
 from services.uon.inference import dequantise, probs_at
 
 METHODS = ("fpht", "uon", "fusion-and", "fusion-or", "fusion-prob")
-# Fusion-Prob with the clustering prior pulling FPHT's cue towards neutral instead of towards
-# "free space" (FusionConfig.fpht_prior_mode); evaluated beside the paper's reading
-PROB_VARIANTS = {"fusion-prob-shrink": {"fpht_prior_mode": "shrink"}}
+# Fusion-Prob with the paper's fusion settings, fused from the same channel messages as the defaults
+PROB_VARIANTS = {"fusion-prob-paper": PAPER_FUSION}
 OFFLINE_SOURCE = "offline"  # header source of a pair given without a camera frame (detect)
 
 

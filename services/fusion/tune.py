@@ -220,4 +220,7 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    # run the imported module's main, so cached frames pickle as services.fusion.tune.HeldOutFrame
+    from services.fusion.tune import main as _main
+
+    raise SystemExit(_main())

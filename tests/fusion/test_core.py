@@ -10,7 +10,9 @@ from hypothesis import strategies as st
 from proto.messages import CHANNEL_FPHT, CHANNEL_UON, CameraModel
 from services.common.stixels import count, make_columns
 from services.fusion import core
-from services.fusion.config import FusionConfig
+from services.fusion.config import PAPER_FUSION, FusionConfig
+
+PAPER = FusionConfig(**PAPER_FUSION)  # the paper's constants, which these hand-worked values use
 
 # level camera, B/H = 0.2: the road's disparity grows by 0.2 px per row
 CAM = CameraModel(fx=100.0, fy=100.0, u0=50.0, v0=20.0, baseline_m=0.2, height_m=1.0, pitch_rad=0.0,
@@ -112,7 +114,7 @@ class TestCues:
     def test_p_fpht_eq4_times_prior(self):
         c = cols((0, 4, 0, 9), (0, 4, 0, 9), (0, 4, 0, 9), llr=[-2.0, -2.0, 1.0], n_points=[10, 1000, 1000],
                  height_m=[0.10, 5.0, 5.0], channels=[CHANNEL_FPHT] * 3)
-        p = core.p_fpht(c)
+        p = core.p_fpht(c, PAPER)
         eq4 = 1 / (1 + math.exp(-2.0))
         assert p[0] == pytest.approx(eq4 * 0.5 * 0.5)  # both priors at their turning points
         assert p[1] == pytest.approx(eq4, rel=1e-6)  # priors saturated
@@ -121,14 +123,14 @@ class TestCues:
     def test_p_fpht_shrink_mode_pulls_towards_neutral(self):
         c = cols((0, 4, 0, 9), (0, 4, 0, 9), llr=[-2.0, 2.0], n_points=[10, 10], height_m=[0.10, 0.10],
                  channels=[CHANNEL_FPHT] * 2)
-        p = core.p_fpht(c, FusionConfig(fpht_prior_mode="shrink"))
+        p = core.p_fpht(c, PAPER.model_copy(update={"fpht_prior_mode": "shrink"}))
         eq4 = 1 / (1 + math.exp(-2.0))
         assert p.tolist() == pytest.approx([0.5 + (eq4 - 0.5) * 0.25, 0.5 - (eq4 - 0.5) * 0.25])
 
     def test_p_fpht_neutral_without_an_fpht_part(self):
         c = cols((0, 4, 0, 9), llr=[-9.0], channels=[CHANNEL_UON])
-        assert core.p_fpht(c)[0] == 0.5
-        assert core.p_fpht(c, FusionConfig(p_fpht_missing=0.3))[0] == pytest.approx(0.3)
+        assert core.p_fpht(c, PAPER)[0] == 0.5
+        assert core.p_fpht(c, FusionConfig(p_fpht_missing=0.2))[0] == pytest.approx(0.2)
 
     def test_disparity_energies_for_an_obstacle_and_for_the_road(self):
         disp = np.zeros((H, W), np.float32)
@@ -183,7 +185,7 @@ class TestFuseProb:
     def test_hand_computed_stixels(self):
         uon = cols((10, 4, 20, 29))  # on the obstacle, UON fired
         fpht = cols((11, 4, 20, 29), (60, 4, 20, 29), llr=[-3.0, -4.0], n_points=[40, 12], height_m=[0.4, 0.12])
-        out = core.fuse_prob(uon, fpht, self.probs, self.disp, CAM)
+        out = core.fuse_prob(uon, fpht, self.probs, self.disp, CAM, PAPER)
         assert out["u"].tolist() == [11, 60]
         # stixel 0 (columns 11-14: three of four on the confident heat map, the fourth free)
         pu0 = (3 * 0.9 + 1 * 0.0) / 4
@@ -207,13 +209,13 @@ class TestFuseProb:
         assert kept["u"].tolist() == [11]
 
     def test_uon_only_stixel_gets_heat_map_and_disparity_cues(self):
-        out = core.fuse_prob(cols((10, 4, 20, 29)), make_columns(0), self.probs, self.disp, CAM)
+        out = core.fuse_prob(cols((10, 4, 20, 29)), make_columns(0), self.probs, self.disp, CAM, PAPER)
         assert out["p_fpht"][0] == 0.5
         assert out["p_uon"][0] == pytest.approx(0.9)
         assert out["channels"][0] == CHANNEL_UON
 
     def test_missing_heat_map_and_disparity_are_neutral(self):
-        out = core.fuse_prob(cols((10, 4, 20, 29)), make_columns(0), None, None, CAM)
+        out = core.fuse_prob(cols((10, 4, 20, 29)), make_columns(0), None, None, CAM, PAPER)
         assert out["p_uon"][0] == 0.5 and out["p_disp"][0] == 0.5
         assert out["confidence"][0] == pytest.approx(0.5)
 

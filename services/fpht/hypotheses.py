@@ -1,4 +1,6 @@
-"""Direct planar hypothesis tests on image patches, vectorised over all patches at once.
+"""Direct planar hypothesis tests on image patches: numpy code vectorised over all patches at once,
+and (``compiled``, the default for 8 px patches) the same sweeps per patch in numba
+(:mod:`services.fpht.kernels`).
 
 Model (services/fpht/MODEL.md has the derivation). For a patch with rows v and centre row v_c:
 

@@ -1,14 +1,19 @@
-"""The hypothesis tests of :mod:`services.fpht.hypotheses`, compiled with numba, one patch at a time.
+"""The hot loops of FPHT compiled with numba, one patch at a time (serial: the process's cores are
+shared with SGM and the other stages; services/common/runtime.py pins one thread per pool).
 
 Same model, same sampling and the same float32 steps as the vectorised numpy code: the right
 image is read from the phase stack (one run of samples per patch row, at the nearest 1/Q px),
 each window's residual is the gain/offset-free SSD 2‖L_c‖²(1 − ρ), and a parabola through the
-best 1 px step and its neighbours gives the minimum. The numpy code sums with numpy's float32
-reductions; here sums are accumulated in float64 and rounded to float32 where numpy's are
-float32, so values agree to float32 rounding (tests/fpht/test_kernels.py compares both).
+best 1 px step and its neighbours gives the minimum. The numpy code centres the right strips in
+float32 and sums with numpy's float32 reductions; here sums run in float64 on the raw samples
+(Σ L_c·W needs no centring, L_c having zero mean; ‖W_c‖² = Σw² − (Σw)²/n), and ρ, the costs and
+α are rounded to float32 where numpy's are, so values agree to float32 rounding
+(tests/fpht/test_kernels.py compares both).
 
 A patch's work stays in cache (a few hundred samples) instead of the (Gi, P, Gj, P + 2K)
-mosaics of the numpy path, and nothing is gathered twice.
+mosaics of the numpy path, and nothing is gathered twice. Also here: the visibility share
+(visibility.hidden_share on the grid's rows only), the per-patch SGM sums and the clusters'
+union-find, each giving the numpy code's values exactly.
 """
 
 from __future__ import annotations
@@ -18,7 +23,6 @@ import math
 import numba
 import numpy as np
 
-_F32 = np.float32
 PATCH = 8  # the patch side the kernels are compiled for (a constant: the loops unroll)
 
 
@@ -52,6 +56,7 @@ def _cross(lc, strip, k, P):
 
 @numba.njit(cache=True, fastmath=_SUMS, inline="always")
 def _cross3(lc, strip, P):
+    """The three crosses of a 1 px sweep with K = 1 (windows at strip columns 0, 1, 2) in one pass."""
     c0 = 0.0
     c1 = 0.0
     c2 = 0.0

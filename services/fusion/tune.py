@@ -6,8 +6,8 @@
 Per frame the stereo step and the UON heat map run once; FPHT runs once per γ and the UON
 stixels once per ``min_confidence``. Every (γ, UON confidence, fusion variant) is then fused from
 those messages exactly as the fusion node fuses them (:func:`services.fusion.frame.fuse`) and
-judged by the paper's metric. A variant is a set of :class:`FusionConfig` overrides (``paper`` =
-the defaults). For each combination the report gives FPHT, UON and Fusion-OR alone and the best
+judged by the paper's metric. A variant is a set of :class:`FusionConfig` overrides (``defaults`` =
+none, ``paper`` = the paper's constants). For each combination the report gives FPHT, UON and Fusion-OR alone and the best
 Fusion-Prob detection rate whose false positives per frame stay at or below ``--fp-target`` (the
 threshold found exactly over the candidates' confidences), so the detector settings and the fusion
 are chosen together, by the figure Table I reports.
@@ -126,9 +126,11 @@ def judge(frames: list[HeldOutFrame], gammas, confidences, variants: dict, fp_ta
 
 
 def _parse_variants(items: list[str], grid: str | None) -> dict:
-    """``paper`` (the defaults), the named variants, then every combination of ``grid``'s values
-    (a JSON object field -> list), named by its settings."""
-    out = {"paper": {}}
+    """``defaults`` (FusionConfig as shipped), ``paper`` (PAPER_FUSION), the named variants, then
+    every combination of ``grid``'s values (a JSON object field -> list), named by its settings."""
+    from services.fusion.config import PAPER_FUSION
+
+    out = {"defaults": {}, "paper": dict(PAPER_FUSION)}
     for s in items:
         name, _, js = s.partition("=")
         out[name] = json.loads(js)
@@ -155,8 +157,9 @@ def _frames(args, gammas, confs) -> list[HeldOutFrame]:
 
     ds = LafDataset(args.data, args.split)
     refs = ds.frames()[: args.limit]
+    fpht_over = {k: json.loads(v) for k, _, v in (s.partition("=") for s in args.fpht)}
     key = {"data": str(Path(args.data).resolve()), "split": args.split, "frames": [str(r.name) for r in refs],
-           "gammas": gammas, "confidences": confs}
+           "gammas": gammas, "confidences": confs, "fpht": fpht_over}
     cache = Path(args.cache) if args.cache else None
     if cache is not None and cache.exists():
         with open(cache, "rb") as fh:
@@ -165,7 +168,7 @@ def _frames(args, gammas, confs) -> list[HeldOutFrame]:
             return stored["frames"]
         print(f"{cache} holds other frames or settings; running the detectors again", file=sys.stderr)
     bar = tqdm(total=len(refs), desc="held-out frames", unit="frame")
-    frames = collect(ds, refs, gammas, confs, StereoConfig(), UonConfig(), FphtConfig(),
+    frames = collect(ds, refs, gammas, confs, StereoConfig(), UonConfig(), FphtConfig(**fpht_over),
                      progress=lambda n: bar.update(1))
     bar.close()
     if cache is not None:
@@ -182,9 +185,11 @@ def main(argv=None) -> int:
     ap.add_argument("--gammas", default="16,160")
     ap.add_argument("--uon-confidences", default="0.8")
     ap.add_argument("--variant", action="append", default=[], metavar="NAME=JSON",
-                    help="FusionConfig overrides tried beside the defaults ('paper')")
+                    help="FusionConfig overrides tried beside 'defaults' and 'paper'")
     ap.add_argument("--grid", default=None, metavar="JSON",
                     help='every combination of FusionConfig values, e.g. {"p_clip": [0.0001, 0.1]}')
+    ap.add_argument("--fpht", action="append", default=[], metavar="FIELD=JSON",
+                    help="FphtConfig override for every γ (e.g. columns_from_points=true)")
     ap.add_argument("--fp-target", type=float, default=0.5)
     ap.add_argument("--out", default=None)
     ap.add_argument("--cache", default=None, metavar="FILE",

@@ -34,6 +34,6 @@ def test_tuning_on_the_test_split_is_refused(tmp_path, capsys):
 
 def test_grid_variants_are_named_by_their_settings():
     v = tune._parse_variants(['clip={"p_clip": 0.1}'], '{"p_fpht_missing": [0.5, 0.3], "duplicates": ["both"]}')
-    assert v["paper"] == {} and v["clip"] == {"p_clip": 0.1}
+    assert v["defaults"] == {} and v["paper"]["p_fpht_missing"] == 0.5 and v["clip"] == {"p_clip": 0.1}
     assert v["p_fpht_missing=0.3,duplicates=both"] == {"p_fpht_missing": 0.3, "duplicates": "both"}
-    assert len(v) == 4
+    assert len(v) == 5

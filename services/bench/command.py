@@ -32,7 +32,7 @@ SECTIONS: dict[str, str] = {
 
 
 # flags handed to every section whose function takes a parameter of that name
-SECTION_OPTIONS = ("width", "height", "source", "window_s", "repeats")
+SECTION_OPTIONS = ("width", "height", "source", "window_s", "repeats", "rate_hz")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -43,6 +43,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--source", default=None, help="camera source of the pipeline section: synth or laf:DIR[:split]")
     parser.add_argument("--window-s", type=float, default=None, help="measurement window, s (pipeline, gateway)")
     parser.add_argument("--repeats", type=int, default=None, help="repetitions (sections that take them)")
+    parser.add_argument("--rate", dest="rate_hz", type=float, default=None,
+                        help="camera frames per second (pipeline, gateway; default the camera's 10)")
 
 
 def machine() -> dict:

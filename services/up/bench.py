@@ -144,7 +144,9 @@ def stage_table(status: list, dropped: list, camera: list, t0: float, t1: float)
         cpu_s = end.extra["cpu_s"] - start.extra["cpu_s"]
         stages[name] = {"cpu_ms_per_camera_frame": round(1e3 * cpu_s / frames, 1),
                         "cpu_share_of_one_core": round(cpu_s / span_s, 3),
-                        "frames_dropped": end.frames_dropped - start.frames_dropped}
+                        "frames_dropped": end.frames_dropped - start.frames_dropped,
+                        # below 1: the stage skipped frames (newest wins) because it could not keep up
+                        "outputs_per_camera_frame": round((end.frames_out - start.frames_out) / frames, 3)}
     reasons = collections.Counter(f"{stage}: {reason}" for at, stage, reason in dropped if t0 <= at < t1)
     return {"stages": stages,
             "stage_cpu_ms_per_camera_frame_sum": round(sum(v["cpu_ms_per_camera_frame"] for v in stages.values()), 1),
@@ -159,10 +161,11 @@ def summarise(fused: list, camera: list, windows: list[tuple[float, float]], sta
     ``/status``: ``fused`` (arrival, frame_id, latency_ns, degraded, missing), ``camera``
     (arrival, frame_id, (h, w)), arrival times on the clock of ``windows``; ``rate_hz`` and
     ``window_s`` as the run was set."""
-    fps, cam_fps, lat, degraded = [], [], [], 0
+    fps, complete_fps, cam_fps, lat, degraded = [], [], [], [], 0
     for t0, t1 in windows:
         inside = [f for f in fused if t0 <= f[0] < t1]
         fps.append(len(inside) / (t1 - t0))
+        complete_fps.append(sum(1 for f in inside if not f[3]) / (t1 - t0))
         cam_fps.append(sum(1 for c in camera if t0 <= c[0] < t1) / (t1 - t0))
         lat += [f[2] / 1e6 for f in inside]
         degraded += sum(1 for f in inside if f[3])
@@ -176,6 +179,7 @@ def summarise(fused: list, camera: list, windows: list[tuple[float, float]], sta
         "camera_fps_median": round(float(np.median(cam_fps)), 2),
         "fused_fps_median": round(float(np.median(fps)), 2),
         "fused_fps_windows": [round(x, 2) for x in fps],
+        "complete_fused_fps_median": round(float(np.median(complete_fps)), 2),  # every input present
         "window_s": window_s,
         "repetitions": len(windows),
         "camera_to_fusion_p50_ms": round(float(np.percentile(lat_a, 50)), 1) if lat_a.size else None,

@@ -23,6 +23,7 @@ def test_rates_latencies_and_missing_inputs_count_only_inside_the_windows():
     camera = [(10.1 + 0.5 * k, k, (512, 1024)) for k in range(8)]
     s = summarise(frames, camera, WINDOWS, STATUS, rate_hz=10.0, window_s=2.0)
     assert s["fused_fps_windows"] == [1.0, 1.5] and s["fused_fps_median"] == 1.25
+    assert s["complete_fused_fps_median"] == 1.0  # window 1: one of its two degraded (0.5); window 2: none (1.5)
     assert s["camera_fps_median"] == 2.0
     assert s["fused_frames_measured"] == 5 and s["camera_to_fusion_p50_ms"] == 300.0
     assert s["camera_to_fusion_p95_ms"] == pytest.approx(480.0)
@@ -60,7 +61,8 @@ def test_stage_table_turns_each_process_cpu_counter_into_ms_per_camera_frame():
     camera = [(10.0 + 0.4 * k, k, (512, 1024)) for k in range(10)]  # 10 frames in [10, 14)
     drops = [(11.0, "uon", "skipped: newer frame"), (11.5, "uon", "skipped: newer frame"), (20.0, "fpht", "late")]
     t = stage_table(seen, drops, camera, 10.0, 14.0)
-    assert t["stages"]["stereo"] == {"cpu_ms_per_camera_frame": 120.0, "cpu_share_of_one_core": 0.3, "frames_dropped": 3}
+    assert t["stages"]["stereo"] == {"cpu_ms_per_camera_frame": 120.0, "cpu_share_of_one_core": 0.3, "frames_dropped": 3,
+                                     "outputs_per_camera_frame": 0.0}
     assert t["stages"]["uon"]["cpu_ms_per_camera_frame"] == 100.0
     assert "fpht" not in t["stages"]  # its counter restarted inside the span: no figure rather than a wrong one
     assert t["stage_cpu_ms_per_camera_frame_sum"] == 220.0

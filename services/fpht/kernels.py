@@ -425,3 +425,19 @@ def cluster_labels(points, disparity, tol_px, tol_rel):
                     n += 1
                 out[i, j] = dense[r]
     return out
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) every kernel with the argument types FPHT passes, on
+    tiny inputs: a process calls this at start so that its first frame is not the one that waits
+    for the compiler (several seconds without a cache)."""
+    P = PATCH
+    img = np.zeros((2 * P, 4 * P), np.float32)
+    stack = np.zeros((8, 2 * P, 4 * P), np.float32)
+    v_s, u_s = np.zeros(1, np.int64), np.full(1, P, np.int64)
+    coarse_sweep(img, stack, 0, v_s, u_s, P, np.zeros((1, 1), np.float32), 0.1, 1, 1, np.float32(1.0))
+    fine_stage(img, stack, 0, v_s, u_s, P, np.zeros(1, np.float32), np.zeros(1, np.float32),
+               np.zeros((1, 1), np.float32), 0.25, 1)
+    hidden_share(img, np.zeros(2 * P, np.float32), v_s, u_s, P, 1.0, True, 1.0, 0.5, 0.02)
+    disparity_sums(img, v_s, u_s, P)
+    cluster_labels(np.zeros((1, 1), np.bool_), np.zeros((1, 1), np.float32), 1.5, 0.1)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from services.common.join import ClosedFrame, FrameJoin
 from services.common.runtime import Input, Service
+from services.fpht import kernels
 from services.fpht.config import FphtConfig
 from services.fpht.step import fpht_step
 
@@ -25,6 +26,7 @@ class FphtNode(Service):
 
     def setup(self) -> None:
         self.join = FrameJoin(_PARTS, PAIR_WAIT_S, KEEP_FRAMES)
+        kernels.warm_up()  # compile before the first frame, not on it
 
     def on_config(self, new: FphtConfig) -> None:
         """Every FphtConfig is usable as validated; the next frame runs with it."""

@@ -34,6 +34,7 @@ class CameraNode(Service):
 
     def setup(self) -> None:
         self.source = open_source(self.config)
+        self._publisher("camera.truth")  # declared now: its matching status is known by the first frame
         self.frame_id = 0
         self.index = 0
         self.next_due = time.monotonic()
@@ -61,16 +62,18 @@ class CameraNode(Service):
             else:
                 self.finished = True
                 return
-        # ground truth is read only while it is published: on, and someone subscribed to camera.truth
-        truth = self.config.ground_truth and self.has_subscribers("camera.truth")
-        frame = self.source.load(self.index, truth=truth)
+        index = self.index
+        frame = self.source.load(index, truth=False)
         self.index += 1
         stereo = self.to_message(frame)
         self.publish("camera.stereo", stereo)
         self.publish("camera.frame", info_message(frame, stereo.header), counted=False)
-        gt = truth_message(frame, stereo.header) if truth else None
-        if gt is not None:
-            self.publish("camera.truth", gt, counted=False)
+        # ground truth is read only while it is published: the option on and someone subscribed to
+        # camera.truth; asked after the frame went out, so with the routes that carried the frame
+        if self.config.ground_truth and self.has_subscribers("camera.truth"):
+            gt = truth_message(self.source.load(index, truth=True), stereo.header)
+            if gt is not None:
+                self.publish("camera.truth", gt, counted=False)
         self.frame_id += 1
         period = 1.0 / self.config.rate_hz
         # absolute schedule keeps the mean rate; after a stall it restarts instead of bursting

@@ -75,8 +75,17 @@ class _Decoded:
 
     def _load(self, dataset: LafDataset, ref, truth: bool) -> LafFrame:
         if self.decoded is not None:
-            return self.decoded.load(ref, right_grey=self.right_grey, truth=truth)
-        return dataset.load(ref, ground_truth=truth)
+            try:
+                return self.decoded.load(ref, right_grey=self.right_grey, truth=truth)
+            except OSError as exc:  # a full or read-only disk: serve the PNGs rather than nothing
+                log.warning("decoded-frame cache %s unusable (%s); decoding the PNGs of every frame instead",
+                            self.decoded.dir, exc)
+                self._stop_cache()
+                self.decoded = self.filler = None
+        frame = dataset.load(ref, ground_truth=truth)
+        if self.right_grey:
+            frame.right = to_grey(frame.right, "right")
+        return frame
 
     def _stop_cache(self) -> None:
         if self.filler is not None:

@@ -85,3 +85,24 @@ def test_a_frame_without_truth_files_loads_without_truth(tmp_path):
         got = cache.load(ds.frames()[0], right_grey=True, truth=True)
         assert got.labels is None and got.instances is None and got.disparity is None
         assert truth_message(got, stereo_message(got, 0, 0).header) is None
+
+
+def test_an_unusable_cache_falls_back_to_the_pngs(tmp_path):
+    from services.camera.config import CameraConfig
+    from services.camera.sources import LafSource
+
+    _folder(tmp_path / "laf", n=2)
+    blocker = tmp_path / "not-a-dir"
+    blocker.write_text("a file where the cache folder should be")
+    cfg = CameraConfig(source=f"laf:{tmp_path / 'laf'}:test", frame_cache_dir=str(blocker))
+    src = LafSource(f"{tmp_path / 'laf'}:test", cfg)
+    try:
+        frame = src.load(0, truth=True)
+        assert src.decoded is None  # given up, with a warning
+        png = LafDataset(tmp_path / "laf", "test").load(src.refs[0])
+        np.testing.assert_array_equal(frame.left, png.left)
+        np.testing.assert_array_equal(frame.right, pair_to_grey(png.left, png.right)[1])
+        np.testing.assert_array_equal(frame.labels, png.labels)
+        assert src.done
+    finally:
+        src.close()

@@ -9,7 +9,8 @@ and from then on a frame is a memory map: publishing it costs the copy into the 
 The camera's filler thread decodes the pixels (``left``, ``right`` or ``right_grey``) of every frame
 ahead; the ground truth is decoded on first use only (when it is published), so nothing is decoded
 that nobody reads. An entry is checked against the source
-files' size and modification time once per process; a changed source is decoded again.
+files' size and modification time once per process; a changed source is decoded again, and the
+cache of a folder that no longer exists is removed when a camera next opens a source.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import hashlib
 import json
 import logging
 import os
+import shutil
 import threading
 from pathlib import Path
 from typing import Callable, Iterable
@@ -33,6 +35,24 @@ log = logging.getLogger(__name__)
 PIXELS = ("left", "right", "right_grey")
 TRUTH = ("labels", "instances", "disparity")
 _SOURCES = ("left", "left16", "right", "right16", "disparity", "labels", "instances", "camera")
+
+
+_ORIGIN = "origin.txt"  # the source folder a cache folder was made from
+
+
+def prune(base: Path) -> list[Path]:
+    """Remove the cache folders under ``base`` whose source folder no longer exists (a temporary
+    folder long gone, say); returns what was removed."""
+    gone = []
+    for entry in base.glob(f"*/{_ORIGIN}") if base.is_dir() else ():
+        try:
+            origin = Path(entry.read_text().strip())
+        except OSError:
+            continue
+        if not origin.exists():
+            shutil.rmtree(entry.parent, ignore_errors=True)
+            gone.append(entry.parent)
+    return gone
 
 
 def default_root() -> Path:
@@ -53,6 +73,9 @@ class DecodedFrames:
         self.dir = base / f"{dataset.root.name}-{dataset.split}-{hashlib.sha1(ident.encode()).hexdigest()[:12]}"
         self._checked: set[FrameRef] = set()
         self._cameras: dict[FrameRef, object] = {}
+        prune(base)
+        self.dir.mkdir(parents=True, exist_ok=True)
+        (self.dir / _ORIGIN).write_text(str(dataset.root.resolve()))
         self._lock = threading.Lock()  # the filler thread and the camera loop decode the same way
 
     # ---- files ----------------------------------------------------------------------------------

@@ -64,7 +64,11 @@ class _Decoded:
         self.decoded: DecodedFrames | None = None
         self.filler: Filler | None = None
         if cfg.frame_cache:
-            self.decoded = DecodedFrames(dataset, Path(cfg.frame_cache_dir) if cfg.frame_cache_dir else None)
+            try:
+                self.decoded = DecodedFrames(dataset, Path(cfg.frame_cache_dir) if cfg.frame_cache_dir else None)
+            except OSError as exc:  # cannot be made (read-only, or a file in the way): serve the PNGs
+                log.warning("no decoded-frame cache (%s); decoding the PNGs of every frame instead", exc)
+                return
             # pixels ahead; ground truth only once it is published (then cached like the pixels)
             arrays = wanted_arrays(right_grey=cfg.right_grey, truth=False)
             self.filler = Filler(self.decoded, lambda: list(self.refs), arrays, more)

@@ -106,3 +106,15 @@ def test_an_unusable_cache_falls_back_to_the_pngs(tmp_path):
         assert src.done
     finally:
         src.close()
+
+
+def test_the_cache_of_a_folder_that_is_gone_is_removed(tmp_path):
+    import shutil
+
+    kept, gone = _folder(tmp_path / "kept", n=1), _folder(tmp_path / "gone", n=1)
+    DecodedFrames(gone, tmp_path / "cache").load(gone.frames()[0], right_grey=True, truth=False)
+    old = DecodedFrames(gone, tmp_path / "cache").dir
+    assert old.is_dir()
+    shutil.rmtree(tmp_path / "gone")
+    DecodedFrames(kept, tmp_path / "cache").load(kept.frames()[0], right_grey=True, truth=False)
+    assert not old.exists() and len(list((tmp_path / "cache").iterdir())) == 1

@@ -10,6 +10,7 @@ version and the message type, so one call validates everything.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import types
 import typing
 from typing import Any, TypeVar
@@ -75,11 +76,17 @@ def decode(payload: bytes | bytearray | memoryview, cls: type[T]) -> T:
     return from_obj(obj, cls, cls.MESSAGE)  # type: ignore[attr-defined]
 
 
+@functools.lru_cache(maxsize=None)
+def _hints(cls: type) -> dict[str, Any]:
+    """The resolved field types of a message class (resolving them costs more than a decode)."""
+    return typing.get_type_hints(cls)
+
+
 def from_obj(obj: Any, cls: type[T], path: str) -> T:
     """Validate a plain tree against message ``cls`` (``path`` names it in errors)."""
     if not isinstance(obj, dict):
         raise ProtoError("type", f"{path} must be a map, got {type(obj).__name__}")
-    hints = typing.get_type_hints(cls)
+    hints = _hints(cls)
     values: dict[str, Any] = {}
     for f in dataclasses.fields(cls):
         where = f"{path}.{f.name}"

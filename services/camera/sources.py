@@ -29,14 +29,11 @@ def frame_header(frame: LafFrame, frame_id: int, stamp_ns: int) -> m.Header:
     return m.Header(source=str(frame.ref.name), frame_id=frame_id, stamp_ns=stamp_ns)
 
 
-def stereo_message(frame: LafFrame, frame_id: int, stamp_ns: int, ground_truth: bool = False,
-                   right_grey: bool = True) -> m.StereoFrame:
+def stereo_message(frame: LafFrame, frame_id: int, stamp_ns: int, right_grey: bool = True) -> m.StereoFrame:
     """The camera.stereo message of one source frame (what the camera publishes and what the
     offline pipeline replays). The right image goes grey when ``right_grey`` (converted exactly as
     the matchers convert it, services.stereo.sgm.to_grey). Ground truth never rides along: it is
-    :func:`truth_message` on its own stream (``ground_truth=True`` is refused, not ignored)."""
-    if ground_truth:
-        raise ValueError("ground truth travels on camera.truth: use truth_message()")
+    :func:`truth_message` on its own stream."""
     right = frame.right
     if right_grey and right.ndim == 3:
         right = to_grey(right, "right")

@@ -100,7 +100,7 @@ def make_detector(pipe, sink=None):
     frame_ids = itertools.count()
 
     def detect(frame):
-        r = pipe.run_frame(stereo_message(frame, next(frame_ids), 0, ground_truth=False))
+        r = pipe.run_frame(stereo_message(frame, next(frame_ids), 0))
         if sink is not None:
             sink(stixel_record(r))
         score = r.obstacle_score()

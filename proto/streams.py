@@ -50,6 +50,8 @@ _TABLE = [
     Stream("uon.stixels", "uon/stixels", m.StixelFrame, CAMERA_RATE_HZ, "uon"),
     Stream("fpht.stixels", "fpht/stixels", m.StixelFrame, CAMERA_RATE_HZ, "fpht"),
     Stream("fusion.stixels", "fusion/stixels", m.StixelFrame, CAMERA_RATE_HZ, "fusion"),
+    # fused stixels above p_thresh but off the driving corridor, only while FusionConfig enables one
+    Stream("fusion.off_corridor", "fusion/off_corridor", m.StixelFrame, None, "fusion"),
     Stream("dropped", "dropped/{stage}", m.FrameDropped, None, "*"),
     Stream("status", "status/{service}/{instance}", m.Status, 1.0, "*"),
     Stream("config", "config/{service}", m.ConfigUpdate, None, "gateway"),

@@ -65,3 +65,8 @@ PAPER_FUSION: dict = {
     "prior_height_turn_m": 0.10, "prior_height_scale_m": 0.03, "sigma_d_px": 1.0, "p_clip": 1e-4,
     "corridor_free_min": 0.0,
 }
+
+
+def corridor_enabled(cfg: FusionConfig) -> bool:
+    """Whether ``cfg`` keeps stixels off the driving corridor apart (published on fusion.off_corridor)."""
+    return cfg.corridor_free_min > 0

@@ -20,7 +20,7 @@ import numpy as np
 from proto import messages as m
 from services.common.stixels import FIELDS, make_columns, scale_columns, select
 from services.fusion import core
-from services.fusion.config import FusionConfig
+from services.fusion.config import FusionConfig, corridor_enabled
 from services.uon.inference import probs_at
 
 # join part name -> the stream it comes from (the names used in ``missing``)
@@ -84,7 +84,7 @@ def fuse(parts: dict, missing: list[str], cfg: FusionConfig) -> Fused:
     grid = scale_columns(cands, 1.0 / scale) if scale != 1.0 else cands
     scored = core.score_candidates(cands, probs, disparity, camera, cfg, grid_cols=grid, fpht_ran="fpht" in parts)
     in_corridor = np.ones(len(scored["u"]), bool)
-    if cfg.corridor_free_min > 0 and probs is not None:
+    if corridor_enabled(cfg) and probs is not None:
         in_corridor = core.foot_free_share(grid, probs, cfg.corridor_rows) >= cfg.corridor_free_min
     reported = scored["confidence"] >= cfg.p_thresh
     kept = select(scored, reported & in_corridor)

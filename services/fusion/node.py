@@ -1,5 +1,6 @@
 """The fusion process: joins disparity, heat map, UON and FPHT stixels by frame and publishes the
-probabilistic fusion (``fusion.stixels``, method "prob", stixels above ``p_thresh``).
+probabilistic fusion (``fusion.stixels``, method "prob", stixels above ``p_thresh``); with a driving
+corridor configured, the stixels above ``p_thresh`` off it go to ``fusion.off_corridor``.
 
 Camera frames open a frame too, so every camera frame ends as one fused frame (degraded, with the
 missing inputs named, when some did not arrive before the deadline) or one drop record. The node
@@ -11,8 +12,9 @@ from __future__ import annotations
 import time
 from typing import Any
 
+from proto import messages as m
 from services.common.runtime import Input, Service
-from services.fusion.config import FusionConfig
+from services.fusion.config import FusionConfig, corridor_enabled
 from services.fusion.frame import CAMERA_PART, PARTS, STREAM_TO_PART, NothingToFuse, fuse, header_of
 from services.common.join import ClosedFrame, FrameJoin
 
@@ -60,14 +62,20 @@ class FusionNode(Service):
     def _emit(self, closed: ClosedFrame) -> None:
         t0 = time.perf_counter()
         try:
-            out = fuse(closed.parts, closed.missing, self.config).message
+            fused = fuse(closed.parts, closed.missing, self.config)
         except NothingToFuse as exc:
             self.outcomes["dropped"] += 1
             self.drop(header_of(closed.parts), str(exc))
             return
+        out = fused.message
         out.compute_ms = (time.perf_counter() - t0) * 1e3
         self.outcomes["degraded" if out.degraded else "complete"] += 1
         self.publish("fusion.stixels", out)
+        if corridor_enabled(self.config):
+            # what the corridor keeps out of the lane is reported, never silently dropped
+            self.publish("fusion.off_corridor", m.StixelFrame.from_columns(
+                out.header, "fusion", out.stixel_width, fused.off_corridor, method="off-corridor",
+                degraded=out.degraded, missing=list(out.missing)))
 
     def status_extra(self) -> dict[str, Any]:
         return {"frames": dict(getattr(self, "outcomes", {})), "pending": len(getattr(self, "join", ())),

@@ -52,3 +52,29 @@ def test_config_change_moves_the_deadline():
     assert ack.accepted and node.join.deadline_s == 0.01
     bad = node.apply_update(m.ConfigUpdate("fusion", 2, {"p_thresh": 1.5}))
     assert not bad.accepted and "p_thresh" in bad.error and node.config.p_thresh == 0.7
+
+
+def test_a_corridor_publishes_what_it_keeps_out_of_the_lane():
+    import numpy as np
+
+    session = RecordingSession()
+    node = FusionNode(session, config=FusionConfig(corridor_free_min=0.5, p_thresh=0.0))
+    node.setup()
+    parts = messages(4)
+    probs = parts["heatmap"].probs.copy()
+    probs[:, 30:, 10:14] = np.reshape([0, 0, 255], (3, 1, 1)).astype(np.uint8)  # obstacle's foot on the verge
+    parts["heatmap"] = m.HeatMap(header=parts["heatmap"].header, probs=probs, input_width=IN_W)
+    for part, msg in parts.items():
+        node.handle(STREAM[part], msg)
+    (lane,) = session.of("fusion/stixels", m.StixelFrame)
+    (off,) = session.of("fusion/off_corridor", m.StixelFrame)
+    assert lane.u.tolist() == [120] and off.u.tolist() == [20]
+    assert (off.header.frame_id, off.method) == (4, "off-corridor")
+    # without a corridor nothing goes to the off-corridor stream
+    plain = RecordingSession()
+    node = FusionNode(plain, config=FusionConfig(p_thresh=0.0))
+    node.setup()
+    for part, msg in parts.items():
+        node.handle(STREAM[part], msg)
+    assert plain.of("fusion/off_corridor", m.StixelFrame) == []
+    assert plain.of("fusion/stixels", m.StixelFrame)[0].u.tolist() == [20, 120]

@@ -36,7 +36,7 @@ def _connect(port: int, procs):
 
 def _advertised(ws) -> dict[str, dict]:
     channels: dict[str, dict] = {}
-    while len(channels) < 4:
+    while len(channels) < 5:
         msg = ws.recv()
         if isinstance(msg, str):
             body = json.loads(msg)
@@ -52,7 +52,7 @@ def test_a_foxglove_client_gets_our_channels_and_the_live_image(router, procs, s
     try:
         channels = _advertised(ws)
         assert set(channels) == {"/foxglove/camera/left", "/foxglove/uon/stixels", "/foxglove/fpht/stixels",
-                                 "/foxglove/fusion/stixels"}
+                                 "/foxglove/fusion/stixels", "/foxglove/fusion/off_corridor"}
         image = channels["/foxglove/camera/left"]
         assert image["schemaName"] == "foxglove.CompressedImage" and image["encoding"] == "json"
         assert channels["/foxglove/fusion/stixels"]["schemaName"] == "foxglove.ImageAnnotations"

@@ -1,13 +1,22 @@
 """The uon process: heat maps and UON stixels from the left image (disparity for 3-D).
 
-camera.stereo -> heat map step -> uon.heatmap (at once) -> joined with the frame's stereo.disparity
-for at most ``disparity_wait_ms`` -> stixel step -> uon.stixels (with distance; without it, and
-marked degraded, when the disparity does not come in time). Changing ``model_path`` (or providers,
+Paced on stereo (``pace="stereo"``, the default): a camera frame waits for its stereo.disparity, then
+heat map step -> uon.heatmap -> stixel step -> uon.stixels. Stereo matches frames in order, so a
+disparity for frame n means stereo skipped the waiting frames before n: they are given up with that
+reason. UON thus works on exactly the frames stereo (and FPHT, which also waits for them) works on,
+and under overload the fusion gets whole frames instead of a UON part of one frame and a stereo
+part of another. Without disparities for ``stereo_silent_s`` UON paces itself on the camera.
+
+Paced on the camera: camera.stereo -> heat map step -> uon.heatmap (at once) -> joined with the
+frame's stereo.disparity for at most ``disparity_wait_ms`` -> stixel step -> uon.stixels (with
+distance; without it, and marked degraded, when the disparity does not come in time). Changing ``model_path`` (or providers,
 threads) swaps the model after :func:`services.uon.step.load_model` accepted the new one; a bad
 file keeps the old.
 """
 
 from __future__ import annotations
+
+import collections
 
 from proto import messages as m
 from services.common.join import ClosedFrame, FrameJoin
@@ -29,6 +38,9 @@ class UonNode(Service):
         self.join = FrameJoin(_PARTS, self.config.disparity_wait_ms / 1e3, self.config.cache_frames)
         self.swaps = 0
         self.unpaired = 0  # heat maps published without their disparity
+        self.waiting: collections.OrderedDict = collections.OrderedDict()  # camera frames awaiting a disparity
+        self.last_disparity = self.clock()  # stereo gets stereo_silent_s from the start to speak
+        self.stereo_skipped = 0
 
     def on_config(self, new: UonConfig) -> None:
         model = self.step.model
@@ -42,16 +54,55 @@ class UonNode(Service):
     def handle(self, stream: str, msg) -> None:
         key = (msg.header.source, msg.header.frame_id)
         if stream == "camera.stereo":
-            heat = self.step.heatmap(msg)
-            if self.config.publish_heatmap:
-                self.publish("uon.heatmap", heat.message)
-            closed = self.join.add("heat", key, heat, self.clock())
+            if self._paced_on_stereo():
+                self._wait_for_disparity(key, msg)
+                return
+            closed = self.join.add("heat", key, self._heatmap(msg), self.clock())
         else:
+            self.last_disparity = self.clock()
+            frame = self._take_waiting(key)
+            if frame is not None:
+                self.publish("uon.stixels", self.step.stixels(self._heatmap(frame), msg))
+                return
             closed = self.join.add("disparity", key, msg, self.clock())
         self._publish(closed)
 
     def tick(self) -> None:
+        if self.waiting and not self._paced_on_stereo():
+            # stereo fell silent: the newest waiting frame goes on without its disparity
+            key, frame = self.waiting.popitem(last=True)
+            self._give_up_waiting(f"skipped: no disparity for {self.config.stereo_silent_s:g} s, uon paces "
+                                  "on the camera")
+            self._publish(self.join.add("heat", key, self._heatmap(frame), self.clock()))
         self._publish(self.join.expire(self.clock()))
+
+    def _paced_on_stereo(self) -> bool:
+        return self.config.pace == "stereo" and self.clock() - self.last_disparity < self.config.stereo_silent_s
+
+    def _heatmap(self, frame: m.StereoFrame):
+        heat = self.step.heatmap(frame)
+        if self.config.publish_heatmap:
+            self.publish("uon.heatmap", heat.message)
+        return heat
+
+    def _wait_for_disparity(self, key, frame: m.StereoFrame) -> None:
+        self.waiting[key] = frame
+        while len(self.waiting) > self.config.cache_frames:
+            _, old = self.waiting.popitem(last=False)
+            self.drop(old.header, f"skipped: no disparity while {self.config.cache_frames} newer frames came")
+
+    def _take_waiting(self, key) -> m.StereoFrame | None:
+        """The frame of this disparity; the same source's older waiting frames stereo skipped."""
+        frame = self.waiting.pop(key, None)
+        for k in [k for k in self.waiting if k[0] == key[0] and k[1] < key[1]]:
+            self.stereo_skipped += 1
+            self.drop(self.waiting.pop(k).header, "skipped: stereo skipped this frame (uon paces on stereo)")
+        return frame
+
+    def _give_up_waiting(self, reason: str) -> None:
+        while self.waiting:
+            _, old = self.waiting.popitem(last=False)
+            self.drop(old.header, reason)
 
     def _publish(self, closed: list[ClosedFrame]) -> None:
         for frame in closed:
@@ -66,5 +117,6 @@ class UonNode(Service):
         step = getattr(self, "step", None)
         return {"model": str(step.model.path) if step else None, "providers": step.model.providers if step else [],
                 "model_swaps": getattr(self, "swaps", 0),
-                "waiting_for_disparity": len(self.join) if hasattr(self, "join") else 0,
+                "waiting_for_disparity": len(self.join) + len(self.waiting) if hasattr(self, "join") else 0,
+                "stereo_skipped": getattr(self, "stereo_skipped", 0),
                 "without_disparity": getattr(self, "unpaired", 0)}

@@ -31,7 +31,8 @@ class FakeClock:
 @pytest.fixture
 def node(oracle_model):
     n = UonNode(RecordingSession(), config=UonConfig(model_path=str(oracle_model), input_width=128,
-                                                     stixel_width=4, disparity_wait_ms=30, intra_op_threads=1))
+                                                     stixel_width=4, disparity_wait_ms=30, intra_op_threads=1,
+                                                     pace="camera"))
     n.clock = FakeClock()
     n.setup()
     return n
@@ -104,3 +105,41 @@ def test_missing_model_fails_setup_naming_the_file(tmp_path):
     n = UonNode(RecordingSession(), config=UonConfig(model_path=str(tmp_path / "absent.onnx")))
     with pytest.raises(ValueError, match="absent.onnx"):
         n.setup()
+
+
+@pytest.fixture
+def paced(oracle_model):
+    n = UonNode(RecordingSession(), config=UonConfig(model_path=str(oracle_model), input_width=128,
+                                                     stixel_width=4, intra_op_threads=1, stereo_silent_s=1.0))
+    n.clock = FakeClock()
+    n.setup()
+    return n
+
+
+def test_paced_on_stereo_uon_works_on_the_frames_stereo_matched(paced):
+    for fid in (1, 2, 3):
+        paced.handle("camera.stereo", camera_frame(fid))
+    assert paced.session.of("uon/heatmap", m.HeatMap) == []  # waiting for their disparities
+    paced.handle("stereo.disparity", disparity_frame(3))
+    assert [h.header.frame_id for h in paced.session.of("uon/heatmap", m.HeatMap)] == [3]
+    (st,) = paced.session.of("uon/stixels", m.StixelFrame)
+    assert st.header.frame_id == 3 and not st.degraded and len(st) > 0 and (st.distance_m > 0).all()
+    drops = paced.session.of("dropped/uon", m.FrameDropped)
+    assert [(d.header.frame_id, d.reason) for d in drops] == [
+        (1, "skipped: stereo skipped this frame (uon paces on stereo)"),
+        (2, "skipped: stereo skipped this frame (uon paces on stereo)")]
+    assert paced.status_extra()["stereo_skipped"] == 2
+
+
+def test_paced_on_stereo_goes_on_alone_when_stereo_is_silent(paced):
+    paced.handle("camera.stereo", camera_frame(7))
+    paced.handle("camera.stereo", camera_frame(8))
+    paced.clock.now += 0.5
+    paced.tick()
+    assert paced.session.of("uon/heatmap", m.HeatMap) == []  # stereo may still answer
+    paced.clock.now += 0.6
+    paced.tick()  # 1.1 s without a disparity: the newest frame goes on, the older one is given up
+    assert [h.header.frame_id for h in paced.session.of("uon/heatmap", m.HeatMap)] == [8]
+    assert [d.header.frame_id for d in paced.session.of("dropped/uon", m.FrameDropped)] == [7]
+    paced.handle("camera.stereo", camera_frame(9))  # still silent: at once, as paced on the camera
+    assert [h.header.frame_id for h in paced.session.of("uon/heatmap", m.HeatMap)] == [8, 9]

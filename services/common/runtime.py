@@ -76,6 +76,10 @@ class _Inbox:
             q.append((next(self._seq), payload, key))
             self._cond.notify()
 
+    def queued(self, stream: str) -> int:
+        with self._cond:
+            return len(self._queues[stream])
+
     def get(self, timeout: float) -> tuple[str, bytes, str] | None:
         with self._cond:
             if not any(self._queues.values()):
@@ -192,6 +196,11 @@ class Service:
             return bool(self._publisher(stream, **parts).matching_status.matching)
         except zenoh.ZError:  # a session that cannot say: build it, as without the check
             return True
+
+    def queued(self, stream: str) -> int:
+        """Messages of input ``stream`` waiting behind the one being handled (a node with a deep
+        queue uses it to let the newest win where it must)."""
+        return self._inbox.queued(stream)
 
     def drop(self, header: m.Header, reason: str) -> None:
         """Give up a frame, publishing why (nothing vanishes silently)."""

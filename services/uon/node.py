@@ -31,7 +31,9 @@ _PARTS = ("heat", "disparity")
 class UonNode(Service):
     name = "uon"
     config_model = UonConfig
-    inputs = [Input("camera.stereo", depth=1), Input("stereo.disparity", depth=4)]
+    # camera frames queue (paced on stereo they only wait, so a frame arriving while a heat map is
+    # computed must not push out the one stereo is matching); paced on the camera the newest wins
+    inputs = [Input("camera.stereo", depth=3), Input("stereo.disparity", depth=4)]
 
     def setup(self) -> None:
         self.step = UonStep(self.config)
@@ -56,6 +58,9 @@ class UonNode(Service):
         if stream == "camera.stereo":
             if self._paced_on_stereo():
                 self._wait_for_disparity(key, msg)
+                return
+            if self.queued("camera.stereo"):
+                self.drop(msg.header, "skipped: a newer message arrived on camera.stereo")
                 return
             closed = self.join.add("heat", key, self._heatmap(msg), self.clock())
         else:
@@ -92,9 +97,10 @@ class UonNode(Service):
             self.drop(old.header, f"skipped: no disparity while {self.config.cache_frames} newer frames came")
 
     def _take_waiting(self, key) -> m.StereoFrame | None:
-        """The frame of this disparity; the same source's older waiting frames stereo skipped."""
+        """The frame of this disparity; the waiting frames with lower frame ids stereo skipped (the
+        camera numbers its frames in order; ``source`` names the image, not the camera)."""
         frame = self.waiting.pop(key, None)
-        for k in [k for k in self.waiting if k[0] == key[0] and k[1] < key[1]]:
+        for k in [k for k in self.waiting if k[1] < key[1]]:
             self.stereo_skipped += 1
             self.drop(self.waiting.pop(k).header, "skipped: stereo skipped this frame (uon paces on stereo)")
         return frame

@@ -118,9 +118,13 @@ def paced(oracle_model):
 
 def test_paced_on_stereo_uon_works_on_the_frames_stereo_matched(paced):
     for fid in (1, 2, 3):
-        paced.handle("camera.stereo", camera_frame(fid))
+        frame = camera_frame(fid)
+        frame.header.source = f"image{fid}"  # a Lost and Found source names each frame's image
+        paced.handle("camera.stereo", frame)
     assert paced.session.of("uon/heatmap", m.HeatMap) == []  # waiting for their disparities
-    paced.handle("stereo.disparity", disparity_frame(3))
+    disp = disparity_frame(3)
+    disp.header.source = "image3"
+    paced.handle("stereo.disparity", disp)
     assert [h.header.frame_id for h in paced.session.of("uon/heatmap", m.HeatMap)] == [3]
     (st,) = paced.session.of("uon/stixels", m.StixelFrame)
     assert st.header.frame_id == 3 and not st.degraded and len(st) > 0 and (st.distance_m > 0).all()
@@ -143,3 +147,13 @@ def test_paced_on_stereo_goes_on_alone_when_stereo_is_silent(paced):
     assert [d.header.frame_id for d in paced.session.of("dropped/uon", m.FrameDropped)] == [7]
     paced.handle("camera.stereo", camera_frame(9))  # still silent: at once, as paced on the camera
     assert [h.header.frame_id for h in paced.session.of("uon/heatmap", m.HeatMap)] == [8, 9]
+
+
+def test_paced_on_the_camera_the_newest_queued_frame_wins(node):
+    from proto.schema import encode
+
+    node._inbox.put("camera.stereo", encode(camera_frame(6)), "k")  # a newer frame is already queued
+    node.handle("camera.stereo", camera_frame(5))
+    assert node.session.of("uon/heatmap", m.HeatMap) == []
+    (drop,) = node.session.of("dropped/uon", m.FrameDropped)
+    assert drop.header.frame_id == 5 and "newer" in drop.reason

@@ -113,6 +113,14 @@ class FrameInfo:
     camera: CameraModel
 
 
+EGO_CELL_PX = 8  # the ego mask travels with each frame at 1/8 of the image's size (32 kB at 2048×1024)
+
+
+def ego_cells_shape(width: int, height: int) -> tuple[int, int]:
+    """(rows, columns) of the ego-mask cell grid of a ``width`` × ``height`` image."""
+    return -(-height // EGO_CELL_PX), -(-width // EGO_CELL_PX)
+
+
 @message("stereo_frame")
 class StereoFrame:
     """A rectified pair. ``right`` may be grey (H, W): the matchers read it grey only (the camera's
@@ -122,8 +130,16 @@ class StereoFrame:
     camera: CameraModel
     left: np.ndarray = array(("uint8", "uint16"), (2, 3))
     right: np.ndarray = array(("uint8", "uint16"), (2, 3))
+    # the own vehicle (the camera's ego_mask): non-zero cells of EGO_CELL_PX × EGO_CELL_PX image
+    # pixels holding any of it, (ceil(H / EGO_CELL_PX), ceil(W / EGO_CELL_PX)); None = no mask
+    ego_mask: np.ndarray | None = array(("uint8",), (2,), default=None)
 
     def check(self) -> None:
+        if self.ego_mask is not None and self.ego_mask.shape != ego_cells_shape(self.camera.width,
+                                                                                 self.camera.height):
+            raise ProtoError("shape", f"stereo_frame.ego_mask {self.ego_mask.shape} != "
+                                      f"{ego_cells_shape(self.camera.width, self.camera.height)} cells of "
+                                      f"{EGO_CELL_PX} px for a {self.camera.width}x{self.camera.height} image")
         if self.left.shape[:2] != self.right.shape[:2]:
             raise ProtoError("shape", f"stereo_frame.left {self.left.shape} != right {self.right.shape} (rows, columns)")
         for name in ("left", "right"):

@@ -70,7 +70,8 @@ class CameraConfig(BaseModel):
     synth_workers: int = Field(1, ge=1, le=16, description="render processes filling the cache")
     cache_dir: str = Field("", description="where synthetic frames are cached (default: <state dir>/synth-cache)")
     ego_mask: EgoMask | None = Field(None, description="the own vehicle in this camera's image (never an obstacle); "
-                                                       "the uon service's ego_mask holds the same for its camera")
+                                                       "sent with every frame (StereoFrame.ego_mask), so UON and "
+                                                       "FPHT read it from there")
 
     @field_validator("source")
     @classmethod

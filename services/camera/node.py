@@ -6,7 +6,8 @@ import argparse
 import time
 
 from proto import messages as m
-from services.camera.config import CameraConfig
+from services.camera.config import CameraConfig, ego_mask_array
+from services.common.ego import cells_from_mask
 from services.camera.sources import info_message, open_source, stereo_message, truth_message
 from services.common.runtime import Service
 
@@ -80,7 +81,19 @@ class CameraNode(Service):
         self.next_due = self.next_due + period if now - self.next_due < period else now + period
 
     def to_message(self, frame) -> m.StereoFrame:
-        return stereo_message(frame, self.frame_id, time.time_ns(), right_grey=self.config.right_grey)
+        return stereo_message(frame, self.frame_id, time.time_ns(), right_grey=self.config.right_grey,
+                              ego_mask=self._ego_cells(frame.camera.width, frame.camera.height))
+
+    def _ego_cells(self, width: int, height: int):
+        """The configured ego mask as the cells every frame carries, built once per image size
+        (ValueError naming the mask when it does not fit this camera's images)."""
+        if self.config.ego_mask is None:
+            return None
+        cached = getattr(self, "_ego", None)
+        if cached is None or cached[0] != (self.config.ego_mask, width, height):
+            cells = cells_from_mask(ego_mask_array(self.config.ego_mask, width, height))
+            self._ego = cached = ((self.config.ego_mask, width, height), cells)
+        return cached[1]
 
     def status_extra(self) -> dict:
         source = getattr(self, "source", None)

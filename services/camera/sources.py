@@ -29,16 +29,18 @@ def frame_header(frame: LafFrame, frame_id: int, stamp_ns: int) -> m.Header:
     return m.Header(source=str(frame.ref.name), frame_id=frame_id, stamp_ns=stamp_ns)
 
 
-def stereo_message(frame: LafFrame, frame_id: int, stamp_ns: int, right_grey: bool = True) -> m.StereoFrame:
+def stereo_message(frame: LafFrame, frame_id: int, stamp_ns: int, right_grey: bool = True,
+                   ego_mask=None) -> m.StereoFrame:
     """The camera.stereo message of one source frame (what the camera publishes and what the
     offline pipeline replays). The right image goes grey when ``right_grey`` (converted exactly as
-    the matchers convert it, services.stereo.sgm.to_grey). Ground truth never rides along: it is
-    :func:`truth_message` on its own stream."""
+    the matchers convert it, services.stereo.sgm.to_grey). ``ego_mask``: the own vehicle's cells
+    (services.common.ego). Ground truth never rides along: it is :func:`truth_message` on its own
+    stream."""
     right = frame.right
     if right_grey and right.ndim == 3:
         right = to_grey(right, "right")
     return m.StereoFrame(header=frame_header(frame, frame_id, stamp_ns), camera=frame.camera, left=frame.left,
-                         right=right)
+                         right=right, ego_mask=ego_mask)
 
 
 def truth_message(frame: LafFrame, header: m.Header) -> m.CameraTruth | None:

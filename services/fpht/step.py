@@ -10,7 +10,8 @@ from __future__ import annotations
 import time
 
 from proto import messages as m
-from services.common.stixels import scale_columns
+from services.common.ego import on_ego
+from services.common.stixels import scale_columns, select
 from services.fpht.bands import detect_bands
 from services.fpht.config import FphtConfig
 from services.fpht.detector import Diagnostics, detect_grid, prepare_images
@@ -31,6 +32,8 @@ def fpht_columns(frame: m.StereoFrame, disp: m.Disparity, cfg: FphtConfig) -> tu
 def fpht_step(frame: m.StereoFrame, disp: m.Disparity, cfg: FphtConfig) -> m.StixelFrame:
     t0 = time.perf_counter()
     cols, _ = fpht_columns(frame, disp, cfg)
+    if frame.ego_mask is not None:  # the own vehicle is never an obstacle (services.common.ego)
+        cols = select(cols, ~on_ego(cols, frame.ego_mask, frame.camera.width, frame.camera.height))
     # the nominal stixel width in input pixels is the near band's (the far band's are narrower)
     sx = frame.camera.width / disp.camera.width
     stixel_width = max(int(round(cfg.stixel_width_px * sx)), 1)

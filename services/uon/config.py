@@ -8,7 +8,6 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from services.camera.config import EgoMask
 from services.common import bands
 
 REPO_ROOT = pathlib.Path(__file__).resolve().parents[2]
@@ -80,8 +79,6 @@ class UonConfig(BaseModel):
     near_scale: float = Field(bands.NEAR_SCALE, gt=0.0, le=1.0, description="near band processing scale (bands view)")
     temperature: float = Field(1.0, gt=0.0, le=20.0, description="softmax temperature (calibration on held-out "
                                                                  "frames, models/MODEL_CARD.md); 1 = the network's own")
-    ego_mask: EgoMask | None = Field(None, description="the own vehicle in the camera's image: no UON stixels there "
-                                                       "(the same value as the camera service's ego_mask)")
     publish_heatmap: bool = Field(True, description="publish uon.heatmap (fusion needs it)")
     disparity_wait_ms: float = Field(150.0, ge=0.0, le=5000.0,
                                      description="how long a frame waits for its disparity before its stixels "

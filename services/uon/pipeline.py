@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 
 from proto.messages import CameraModel
-from services.camera.config import ego_mask_array
+from services.common.ego import mask_on_grid
 from services.common.bands import band_layout
 from services.common.stixels import scale_columns
 from services.uon.config import UonConfig
@@ -124,7 +124,8 @@ def banded_probs(model: UonModel, left: np.ndarray, camera: CameraModel, cfg: Uo
 
 
 def stixels_from_probs(probs: np.ndarray, camera: CameraModel, cfg: UonConfig,
-                       disparity: np.ndarray | None = None) -> tuple[dict[str, np.ndarray], CameraModel]:
+                       disparity: np.ndarray | None = None,
+                       ego_cells: np.ndarray | None = None) -> tuple[dict[str, np.ndarray], CameraModel]:
     """UON stixels of a heat map at processing size, returned in input image pixels.
 
     Args:
@@ -132,13 +133,15 @@ def stixels_from_probs(probs: np.ndarray, camera: CameraModel, cfg: UonConfig,
         camera: the rig at the input image's size.
         cfg: stixel width (at processing size), obstacle fraction, minimum rows.
         disparity: (Hd, Wd) px at any resolution, or None (stixels without distance).
+        ego_cells: the frame's own-vehicle cells (``StereoFrame.ego_mask``), made background.
     Returns:
         (columns in input pixels, camera at processing size)
     """
     h, w = probs.shape[1:]
     cam_p = camera.scaled(w)
     disp = disparity_on_grid(disparity, (h, w)) if disparity is not None else None
-    probs = without_ego(probs, ego_mask_for(cfg, camera))
+    if ego_cells is not None:
+        probs = without_ego(probs, mask_on_grid(ego_cells, camera.width, camera.height, (h, w)))
     cols = stixels_on_grid(probs, disp, cam_p, cfg)
     return scale_columns(cols, camera.width / w), cam_p
 
@@ -162,22 +165,12 @@ def grid_stixel_width(cfg: UonConfig, grid_width: int) -> int:
     return max(1, int(round(cfg.stixel_width * grid_width / cfg.input_width)))
 
 
-def ego_mask_for(cfg: UonConfig, camera: CameraModel) -> np.ndarray | None:
-    """The own vehicle's pixels (bool (H, W) at the camera's size) or None when none is configured."""
-    if cfg.ego_mask is None:
-        return None
-    return ego_mask_array(cfg.ego_mask, camera.width, camera.height)
-
-
-def without_ego(probs: np.ndarray, mask: np.ndarray | None) -> np.ndarray:
-    """Probabilities with the own vehicle's pixels made background (its hood is never an obstacle)."""
-    if mask is None:
-        return probs
-    h, w = probs.shape[1:]
-    m = mask if mask.shape == (h, w) else cv2.resize(mask.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
+def without_ego(probs: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Probabilities with the own vehicle's pixels (bool, on the grid of ``probs``) made background
+    (its hood is never an obstacle)."""
     out = probs.copy()
-    out[:, m] = 0.0
-    out[BACKGROUND, m] = 1.0
+    out[:, mask] = 0.0
+    out[BACKGROUND, mask] = 1.0
     return out
 
 

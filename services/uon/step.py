@@ -56,7 +56,7 @@ class UonStep:
         t0 = time.perf_counter()
         d = None if disp is None else np.asarray(disp.disparity, dtype=np.float32)
         camera = heat.frame.camera
-        cols, _ = stixels_from_probs(heat.probs, camera, self.cfg, d)
+        cols, _ = stixels_from_probs(heat.probs, camera, self.cfg, d, heat.frame.ego_mask)
         sx = camera.width / heat.probs.shape[2]
         missing = [] if disp is not None else ["stereo.disparity"]
         ms = heat.message.compute_ms + (time.perf_counter() - t0) * 1e3

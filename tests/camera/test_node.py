@@ -114,3 +114,41 @@ def test_synthetic_frames_are_rendered_ahead_and_loop(tmp_path, router, procs, s
         sub.undeclare()
     assert got[0].left.shape == (64, 128, 3) and got[0].right.shape == (64, 128)
     assert (tmp_path / "synth-cache").is_dir()
+
+
+def test_the_ego_mask_travels_with_every_frame_and_a_wrong_one_is_a_clear_error(tmp_path, router, procs, session):
+    import json
+
+    import cv2
+
+    cam = LAF_CAMERA_2048.scaled(64)
+    img = np.zeros((cam.height, cam.width, 3), np.uint8)
+    write_frame(tmp_path / "laf", "test", FrameRef("scene", 1, 0), left=img, right=img, camera=cam)
+    hood = json.dumps({"polygon": [[0, 0.75], [1, 0.75], [1, 1], [0, 1]]})
+    got, sub = _collect(session)
+    try:
+        procs.lostcargo("camera", "service", "camera", "--connect", router, "--source", f"laf:{tmp_path / 'laf'}:test",
+                        "--rate", "20", "--loop", "--set", f"ego_mask={hood}",
+                        env={"LOSTCARGO_STATE_DIR": str(tmp_path / "state")})
+        wait_for(lambda: got, timeout=30, what="a frame with its ego mask")
+    finally:
+        sub.undeclare()
+    cells = np.asarray(got[0].ego_mask)
+    assert cells.shape == m.ego_cells_shape(cam.width, cam.height)
+    assert cells[-1].all() and not cells[0].any()  # the hood's bottom rows, nothing at the top
+    # a mask image of another size than the camera's images: named, counted, the process stays up
+    wrong = tmp_path / "hood.png"
+    cv2.imwrite(str(wrong), np.zeros((10, 20), np.uint8))
+    statuses: list = []
+    ssub = session.declare_subscriber(streams.pattern("ego", "status", service="camera"),
+                                      lambda s: statuses.append(decode(s.payload.to_bytes(), m.Status)))
+    try:
+        proc = procs.lostcargo("camera2", "service", "camera", "--connect", router, "--source",
+                               f"laf:{tmp_path / 'laf'}:test", "--rate", "20", "--loop",
+                               "--set", f"ego_mask={json.dumps({'image': str(wrong)})}",
+                               env={"LOSTCARGO_STATE_DIR": str(tmp_path / "state2")})
+        wait_for(lambda: any(s.errors for s in statuses), timeout=30, what="a counted error")
+    finally:
+        ssub.undeclare()
+    assert proc.poll() is None
+    assert any("20x10" in line for line in procs.log("camera2").splitlines())

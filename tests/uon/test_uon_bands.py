@@ -7,6 +7,7 @@ import pytest
 
 from services.camera.config import EgoMask, ego_mask_array
 from services.common.bands import band_layout
+from services.common.ego import cells_from_mask
 from services.common.geometry import LAF_CAMERA_2048
 from services.uon.config import UonConfig
 from services.uon.inference import load_checked
@@ -74,8 +75,9 @@ def test_ego_mask_removes_hood_stixels():
     cfg = UonConfig(input_width=CAM.width)
     cols, _ = stixels_from_probs(probs, CAM, cfg, disp)
     assert len(cols["u"]) > 0  # without a mask the hood is an obstacle
-    masked = cfg.model_copy(update={"ego_mask": EgoMask(polygon=[(0, 0.88), (1, 0.88), (1, 1), (0, 1)])})
-    cols, _ = stixels_from_probs(probs, CAM, masked, disp)
+    hood = EgoMask(polygon=[(0, 0.88), (1, 0.88), (1, 1), (0, 1)])
+    cells = cells_from_mask(ego_mask_array(hood, CAM.width, CAM.height))  # as the frame carries it
+    cols, _ = stixels_from_probs(probs, CAM, cfg, disp, cells)
     assert len(cols["u"]) == 0
 
 

@@ -249,7 +249,10 @@ def train(opts: TrainOptions) -> dict:
         (ckpt_dir / "history.json").write_text(json.dumps(st["history"], indent=1))
 
     _, state = fit(train_frames, val_frames, opts, state, on_epoch)
-    summary = export_checkpoint(ckpt_dir / "best.pt", opts.out)
+    # a resumed run keeps the earlier runs' best score: when no epoch of this run beats it there is no
+    # best.pt in this run's folder, and the last checkpoint is exported instead
+    best = ckpt_dir / "best.pt"
+    summary = export_checkpoint(best if best.exists() else last, opts.out)
     # the small training checkpoint beside the ONNX file: `lostcargo train --resume models/uon.pt` goes on
     beside = pathlib.Path(opts.out).with_suffix(".pt")
     shutil.copyfile(last, beside)

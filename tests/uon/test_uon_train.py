@@ -103,6 +103,25 @@ def test_train_command_checkpoints_resumes_and_exports(dataset, tmp_path):
     assert model.predict(np.zeros((H, W, 3), np.uint8)).shape == (3, H, W)
 
 
+def test_resume_into_a_new_folder_without_a_better_epoch_exports_the_last(dataset, tmp_path):
+    """A run resumed from the small checkpoint keeps the earlier best score; when none of its epochs
+    beats it, its folder has no best.pt and the last checkpoint is exported (and copied beside --out)."""
+    import torch
+    common = ["train", "--data", str(dataset), "--width", "4", "--steps-per-epoch", "2", "--batch-size", "1",
+              "--crop", "32", "64", "--image-width", str(W), "--threads", "1", "--no-progress", "--device", "cpu",
+              "--val-every", "3"]
+    assert main(common + ["--out", str(tmp_path / "a.onnx"), "--checkpoints", str(tmp_path / "ck1"), "--epochs", "1"]) == 0
+    small = torch.load(tmp_path / "a.pt", map_location="cpu", weights_only=False)
+    small["best_score"] = 2.0  # above any AP
+    torch.save(small, tmp_path / "a.pt")
+    out = tmp_path / "b.onnx"
+    assert main(common + ["--out", str(out), "--checkpoints", str(tmp_path / "ck2"), "--epochs", "2",
+                          "--resume", str(tmp_path / "a.pt")]) == 0
+    assert not (tmp_path / "ck2" / "best.pt").exists()
+    assert load_checked(out).metadata["epoch"] in ("2", 2)
+    assert torch.load(tmp_path / "b.pt", map_location="cpu", weights_only=False)["step"] == 4
+
+
 def test_resume_refuses_another_architecture(dataset, tmp_path):
     ck = tmp_path / "ck"
     base = ["train", "--data", str(dataset), "--out", str(tmp_path / "m.onnx"), "--steps-per-epoch", "1",

@@ -158,8 +158,9 @@ def _frames(args, gammas, confs) -> list[HeldOutFrame]:
     ds = LafDataset(args.data, args.split)
     refs = ds.frames()[: args.limit]
     fpht_over = {k: json.loads(v) for k, _, v in (s.partition("=") for s in args.fpht)}
+    uon_over = {k: json.loads(v) for k, _, v in (s.partition("=") for s in args.uon)}
     key = {"data": str(Path(args.data).resolve()), "split": args.split, "frames": [str(r.name) for r in refs],
-           "gammas": gammas, "confidences": confs, "fpht": fpht_over}
+           "gammas": gammas, "confidences": confs, "fpht": fpht_over, "uon": uon_over}
     cache = Path(args.cache) if args.cache else None
     if cache is not None and cache.exists():
         with open(cache, "rb") as fh:
@@ -168,7 +169,7 @@ def _frames(args, gammas, confs) -> list[HeldOutFrame]:
             return stored["frames"]
         print(f"{cache} holds other frames or settings; running the detectors again", file=sys.stderr)
     bar = tqdm(total=len(refs), desc="held-out frames", unit="frame")
-    frames = collect(ds, refs, gammas, confs, StereoConfig(), UonConfig(), FphtConfig(**fpht_over),
+    frames = collect(ds, refs, gammas, confs, StereoConfig(), UonConfig(**uon_over), FphtConfig(**fpht_over),
                      progress=lambda n: bar.update(1))
     bar.close()
     if cache is not None:
@@ -190,6 +191,8 @@ def main(argv=None) -> int:
                     help='every combination of FusionConfig values, e.g. {"p_clip": [0.0001, 0.1]}')
     ap.add_argument("--fpht", action="append", default=[], metavar="FIELD=JSON",
                     help="FphtConfig override for every γ (e.g. columns_from_points=true)")
+    ap.add_argument("--uon", action="append", default=[], metavar="FIELD=JSON",
+                    help='UonConfig override (e.g. model_path="data/run2/uon.onnx")')
     ap.add_argument("--fp-target", type=float, default=0.5)
     ap.add_argument("--out", default=None)
     ap.add_argument("--cache", default=None, metavar="FILE",

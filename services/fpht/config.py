@@ -80,11 +80,13 @@ class FphtConfig(BaseModel):
     # --- visibility (services/fpht/visibility.py) -------------------------------------------------
     visibility: bool = Field(True, description="leave out patches whose road the right camera cannot see "
                                                "(hidden behind a nearer surface to their right)")
-    max_hidden_share: float = Field(0.05, ge=0, le=1, description="patches with more hidden road than this "
-                                                                 "share are untestable")
+    # 0.0 and 0.5 px (were 0.05 and 1.0): on data/tune2048 at γ = 16 FPHT's false positives per frame
+    # 2.05 -> 1.70 at the same 44.8 % detection, Fusion-Prob unchanged (services.fusion.tune --fpht ...)
+    max_hidden_share: float = Field(0.0, ge=0, le=1, description="patches with more hidden road than this "
+                                                                "share are untestable")
     tall_occluders_only: bool = Field(True, description="only surfaces taller than max_obstacle_height_m hide "
                                                         "road (visibility.tall_surface_mask)")
-    visibility_tol_px: float = Field(1.0, ge=0, le=64, description="disparity margin of the visibility test, px")
+    visibility_tol_px: float = Field(0.5, ge=0, le=64, description="disparity margin of the visibility test, px")
     # --- bands (services/common/bands.py) ---------------------------------------------------------
     split_m: float = Field(FAR_SPLIT_M, gt=0, le=1000,
                            description="road distance between the far band (input resolution) and the near "

@@ -64,7 +64,7 @@ class FphtConfig(BaseModel):
                     "and the fusion settings tried on 40 held-out rendered frames (2048×1024, train split, seeds "
                     "4242 and 4343; `python -m services.fusion.tune --data data/tune2048 --split train`), never "
                     "the test split, γ = 16 gives the best Fusion-Prob at ≤ 0.5 FP per frame (39.7 %, as γ = 9 at "
-                    "more FPHT work). FPHT alone is then at 44.8 % detection and 2.05 FP per frame there; its own "
+                    "more FPHT work). FPHT alone is then at 44.8 % detection and 1.70 FP per frame there; its own "
                     "≤ 0.5 FP point is γ = 160 (17.2 %; `python -m services.fpht.tune`, services/fpht/MODEL.md §8)")
     noise_sigma: float | None = Field(None, gt=0, le=64,
                                       description="grey-level noise σ of one image; None = estimated per frame")

@@ -63,8 +63,9 @@ def detect_bands(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, cam
     band_cfg = cfg.model_copy(update={"drop_tall_surfaces": False})
 
     v1 = far_row0 + far.shape[0]
+    far_cfg = band_cfg if cfg.gamma_far is None else band_cfg.model_copy(update={"gamma": cfg.gamma_far})
     far_cols, far_diag = detect_grid(gl[far_row0:v1].astype(np.float32), gr[far_row0:v1].astype(np.float32),
-                                     far, crop_camera(input_camera, far_row0, v1), band_cfg)
+                                     far, crop_camera(input_camera, far_row0, v1), far_cfg)
     far_cols = _shift_rows(far_cols, far_row0)
     far_cols = select(far_cols, bands.owner(far_cols["v_bottom"]))
 

@@ -66,6 +66,12 @@ class FphtConfig(BaseModel):
                     "the test split, γ = 16 gives the best Fusion-Prob at ≤ 0.5 FP per frame (39.7 %, as γ = 9 at "
                     "more FPHT work). FPHT alone is then at 44.8 % detection and 1.70 FP per frame there; its own "
                     "≤ 0.5 FP point is γ = 160 (17.2 %; `python -m services.fpht.tune`, services/fpht/MODEL.md §8)")
+    gamma_far: float | None = Field(
+        9.0, ge=-1000.0, le=10000.0,
+        description="γ of the far band (input resolution, road beyond split_m), where obstacles are a few pixels "
+                    "tall and their T stays low; None = gamma. 9 on data/tune2048 (services.fusion.tune --fpht "
+                    "gamma_far=…): FPHT 44.8 % -> 48.3 % at 1.70 -> 2.20 FP per frame, Fusion-Prob at <= 0.5 FP "
+                    "39.7 -> 41.4 %; 4 gave the same Fusion-Prob with FPHT at 56.9 % / 3.15")
     noise_sigma: float | None = Field(None, gt=0, le=64,
                                       description="grey-level noise σ of one image; None = estimated per frame")
     noise_sigma_min: float = Field(1.0, gt=0, le=64, description="floor of the estimated σ, grey levels")

@@ -16,11 +16,10 @@ from tests.fpht import scenes
 
 pytestmark = pytest.mark.slow
 
-# The default γ is the working point of at most 0.5 false positives per frame on held-out
-# frames (FphtConfig.gamma); a 5 cm box at 20 m scores T ≈ 20–40, so the box is looked for at the
-# sensitive point γ = 16 (1.45 false positives per frame there). The things that must not be
-# obstacles are checked at both.
-SENSITIVE = dict(gamma=16.0)
+# The default γ (16, 9 in the far band) was chosen with the fusion on held-out frames
+# (FphtConfig.gamma); a 5 cm box at 20 m scores T ≈ 20–40, so the box is looked for at γ = 16 in
+# both bands. The things that must not be obstacles are checked at that point and at the defaults.
+SENSITIVE = dict(gamma=16.0, gamma_far=16.0)
 
 
 def run(name, **cfg):
@@ -46,6 +45,13 @@ def test_box_of_5_cm_at_20_m_is_found_in_the_far_band():
     bands = band_layout(r.camera, FphtConfig().split_m)
     assert bands.owner(cols["v_bottom"][tp]).all()  # found at the input's resolution
     assert m.n_fp == 0
+
+
+def test_the_far_band_decides_with_its_own_gamma():
+    r, _, _, m = run("box5", gamma=1000.0, gamma_far=16.0)  # the near band could not find anything
+    assert m.detected == {r.objects[0]["instance_id"]}
+    _, _, _, m = run("box5", gamma=16.0, gamma_far=1000.0)
+    assert m.detected == set()  # the box stands in the far band: its γ decides
 
 
 def test_box_is_missed_at_half_resolution():

@@ -142,6 +142,15 @@ class ThresholdSweep:
             out.append({"p_prior": float(prior), **row})
         return out
 
+    def within_fp(self, fp_target: float) -> dict:
+        """The lowest threshold whose false positives per frame stay at or below ``fp_target``,
+        found exactly (just above the FP confidence that would break the budget), and the
+        figures there."""
+        allfp = np.sort(np.concatenate(self._fp_conf)) if self._fp_conf else np.zeros(0)
+        budget = int(np.floor(fp_target * self.frames + 1e-9))
+        t = float(np.nextafter(allfp[-budget - 1], np.inf)) if allfp.size > budget else 0.0
+        return self.curve([t])[0]
+
     def curve(self, thresholds) -> list[dict]:
         best = np.asarray(self._obj_best, np.float64)
         out = []

@@ -66,15 +66,9 @@ def _misses(truth, cols, match, objs) -> list[dict]:
     return rows
 
 
-def _stereo_frame(f):
-    from proto import messages as m
-
-    return m.StereoFrame(header=m.Header(source="tune", frame_id=0, stamp_ns=0), camera=f.camera,
-                         left=f.left, right=f.right)
-
-
 def main(argv=None) -> int:
     from services.camera.laf import LafDataset
+    from services.camera.sources import stereo_message
     from services.fpht.config import FphtConfig
     from services.stereo.config import StereoConfig
     from services.stereo.step import StereoStep
@@ -97,9 +91,9 @@ def main(argv=None) -> int:
     step = StereoStep(StereoConfig(**sover))
     ds = LafDataset(args.data, args.split)
     frames = []
-    for ref in ds.frames()[: args.limit]:
+    for i, ref in enumerate(ds.frames()[: args.limit]):
         f = ds.load(ref)
-        sf = _stereo_frame(f)
+        sf = stereo_message(f, i, 0)  # as the camera publishes it
         frames.append((sf, step(sf), f))
     gammas = [float(g) for g in args.gammas.split(",")]
     results = judge(frames, [FphtConfig(**{**over, "gamma": g}) for g in gammas])

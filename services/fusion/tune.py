@@ -51,50 +51,33 @@ class HeldOutFrame:
 
 def collect(dataset, refs, gammas, confidences, stereo_cfg, uon_cfg, fpht_cfg, progress=None) -> list[HeldOutFrame]:
     """Run the detector steps once per frame (FPHT per γ, UON stixels per confidence)."""
-    from proto import messages as m
+    from services.camera.sources import info_message, stereo_message
     from services.eval.metric import ignore_band_px
     from services.eval.runner import gt_objects
     from services.fpht.step import fpht_step
     from services.fusion.frame import CAMERA_PART
     from services.stereo.step import StereoStep
-    from services.uon.step import UonStep
+    from services.uon.step import UonStep, load_model
 
     stereo = StereoStep(stereo_cfg)
-    uon_steps = {c: UonStep(uon_cfg.model_copy(update={"min_confidence": c})) for c in confidences}
+    model = load_model(uon_cfg)  # one network: the confidence only changes the stixels
+    uon_steps = {c: UonStep(uon_cfg.model_copy(update={"min_confidence": c}), model) for c in confidences}
     first = next(iter(uon_steps.values()))
-    for step in uon_steps.values():
-        step.model = first.model  # one network: the confidence only changes the stixels
     out = []
     for i, ref in enumerate(refs):
         f = dataset.load(ref)
-        frame = m.StereoFrame(header=m.Header(source=str(ref.name), frame_id=i, stamp_ns=0), camera=f.camera,
-                              left=f.left, right=f.right)
+        frame = stereo_message(f, i, 0)  # as the camera publishes it
         disp = stereo(frame)
         heat = first.heatmap(frame)
         out.append(HeldOutFrame(
             labels=f.labels, instances=f.instances, band_px=ignore_band_px(f.camera.fx), objects=gt_objects(f),
-            parts={CAMERA_PART: frame.__class__(header=frame.header, camera=frame.camera, left=f.left[:1, :1],
-                                                right=f.right[:1, :1]),
-                   "disparity": disp, "heatmap": heat.message},
+            # the fusion hears of a camera frame as the node does: its camera.frame announcement
+            parts={CAMERA_PART: info_message(f, frame.header), "disparity": disp, "heatmap": heat.message},
             fpht={g: fpht_step(frame, disp, fpht_cfg.model_copy(update={"gamma": g})) for g in gammas},
             uon={c: step.stixels(heat, disp) for c, step in uon_steps.items()}))
         if progress:
             progress(i + 1)
     return out
-
-
-def best_at(sweep, fp_target: float) -> dict:
-    """The lowest confidence threshold whose FP per frame is at most ``fp_target`` (exact: every
-    confidence that occurs is tried) and the figures there."""
-    best = np.asarray(sweep._obj_best, np.float64)
-    fps = [np.asarray(c, np.float64) for c in sweep._fp_conf]
-    allfp = np.sort(np.concatenate(fps)) if fps else np.zeros(0)
-    budget = int(np.floor(fp_target * sweep.frames + 1e-9))
-    # the threshold must lie above the (budget+1)-th highest FP confidence
-    t = np.nextafter(allfp[-budget - 1], np.inf) if allfp.size > budget else 0.0
-    row = sweep.curve([t])[0]
-    return {"p_thresh": float(t), "detection_rate": row["detection_rate"], "fp_per_frame": row["fp_per_frame"],
-            "frames_with_fp": row["frames_with_fp"]}
 
 
 def judge(frames: list[HeldOutFrame], gammas, confidences, variants: dict, fp_target: float) -> list[dict]:
@@ -104,6 +87,7 @@ def judge(frames: list[HeldOutFrame], gammas, confidences, variants: dict, fp_ta
     from services.fusion.frame import columns_of, fuse
 
     rows = []
+    first_variant = next(iter(variants))  # OR does not depend on the variant: tallied once
     for g, c in itertools.product(gammas, confidences):
         alone = {k: MethodTally() for k in ("fpht", "uon", "fusion-or")}
         sweeps = {name: ThresholdSweep() for name in variants}
@@ -111,7 +95,7 @@ def judge(frames: list[HeldOutFrame], gammas, confidences, variants: dict, fp_ta
             parts = {**fr.parts, "fpht": fr.fpht[g], "uon": fr.uon[c]}
             for name, over in variants.items():
                 fused = fuse(parts, [], FusionConfig(**over))
-                if name == next(iter(variants)):
+                if name == first_variant:
                     alone["fusion-or"].add(fr.truth.match(fused.candidates_or), fr.objects)
                 lane = select(fused.candidates, fused.in_corridor)  # off-corridor ones are reported apart
                 sweeps[name].add(fr.truth.match(lane), lane["confidence"], fr.objects)
@@ -121,7 +105,7 @@ def judge(frames: list[HeldOutFrame], gammas, confidences, variants: dict, fp_ta
                    for k, t in alone.items()}
         for name in variants:
             rows.append({"gamma": g, "uon_min_confidence": c, "variant": name, **summary,
-                         "fusion-prob": best_at(sweeps[name], fp_target)})
+                         "fusion-prob": sweeps[name].within_fp(fp_target)})
     return rows
 
 

@@ -17,14 +17,14 @@ def _frame(sweep, tp_conf, fp_conf, first_id):
     sweep.add(match, np.asarray(list(tp_conf) + list(fp_conf)), objs)
 
 
-def test_best_at_is_the_lowest_threshold_within_the_fp_budget():
+def test_within_fp_is_the_lowest_threshold_within_the_fp_budget():
     sweep = ThresholdSweep()
     _frame(sweep, [0.95, 0.5], [0.9, 0.3], 1)
     _frame(sweep, [0.85], [0.8], 10)
-    row = tune.best_at(sweep, fp_target=0.5)  # 2 frames: one false positive allowed
+    row = sweep.within_fp(0.5)  # 2 frames: one false positive allowed
     assert 0.8 < row["p_thresh"] < 0.85  # just above the second highest FP confidence
     assert row["detection_rate"] == 2 / 3 and row["fp_per_frame"] == 0.5 and row["frames_with_fp"] == 0.5
-    assert tune.best_at(sweep, fp_target=2.0)["detection_rate"] == 1.0  # every FP allowed: threshold 0
+    assert sweep.within_fp(2.0)["detection_rate"] == 1.0  # every FP allowed: threshold 0
 
 
 def test_tuning_on_the_test_split_is_refused(tmp_path, capsys):

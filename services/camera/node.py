@@ -7,8 +7,8 @@ import time
 
 from proto import messages as m
 from services.camera.config import CameraConfig, ego_mask_array
-from services.common.ego import cells_from_mask
 from services.camera.sources import info_message, open_source, stereo_message, truth_message
+from services.common.ego import cells_from_mask
 from services.common.runtime import Service
 
 

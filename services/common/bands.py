@@ -26,6 +26,7 @@ Example (the Lost and Found rig at 2048×1024):
 from __future__ import annotations
 
 import math
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -106,3 +107,8 @@ def band_layout(cam: CameraModel, split_m: float = SPLIT_M, *, horizon_margin_px
 
 __all__ = ["Band", "Bands", "band_layout", "road_depth_at_row", "road_row", "FAR_SCALE", "HORIZON_MARGIN_PX",
            "MAX_HEIGHT_M", "NEAR_SCALE", "PAD_PX", "SPLIT_M"]
+
+
+def crop_camera(camera: CameraModel, v0: int, v1: int) -> CameraModel:
+    """The rig seen through image rows v0 … v1 − 1 (the principal point moves up by v0)."""
+    return dataclasses.replace(camera, v0=camera.v0 - v0, height=v1 - v0)

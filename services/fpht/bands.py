@@ -9,21 +9,15 @@ to the band that holds its foot row (``Bands.owner``); the other band's copy is 
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 
 from proto.messages import CameraModel
-from services.common.bands import band_layout
+from services.common.bands import band_layout, crop_camera
+from services.common.geometry import road_disparity
 from services.common.stixels import concat, scale_columns, select
 from services.fpht.config import FphtConfig
 from services.fpht.detector import Diagnostics, detect_grid, on_tall_surface
 from services.stereo.sgm import pair_to_grey, resize_to
-
-
-def crop_camera(camera: CameraModel, v0: int, v1: int) -> CameraModel:
-    """The rig seen through image rows v0 … v1 − 1 (the principal point moves up by v0)."""
-    return dataclasses.replace(camera, v0=camera.v0 - v0, height=v1 - v0)
 
 
 def _shift_rows(cols: dict[str, np.ndarray], dv: int) -> dict[str, np.ndarray]:
@@ -64,8 +58,12 @@ def detect_bands(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, cam
 
     v1 = far_row0 + far.shape[0]
     far_cfg = band_cfg if cfg.gamma_far is None else band_cfg.model_copy(update={"gamma": cfg.gamma_far})
+    far_camera = crop_camera(input_camera, far_row0, v1)
+    # the far band's SGM range ends near the road's disparity at its last row: nearer surfaces
+    # (cars reaching up into its rows) read as that value there
+    far_max = float(road_disparity(np.array([v1 - far_row0 - 1]), far_camera)[0]) if cfg.far_range_limit else None
     far_cols, far_diag = detect_grid(gl[far_row0:v1].astype(np.float32), gr[far_row0:v1].astype(np.float32),
-                                     far, crop_camera(input_camera, far_row0, v1), far_cfg)
+                                     far, far_camera, far_cfg, max_disparity=far_max)
     far_cols = _shift_rows(far_cols, far_row0)
     far_cols = select(far_cols, bands.owner(far_cols["v_bottom"]))
 
@@ -87,5 +85,6 @@ def _drop_tall(cols: dict[str, np.ndarray], disparity: np.ndarray, camera: Camer
     p = scale_columns(cols, s)
     w = np.maximum(np.minimum(p["width"], disparity.shape[1] - p["u"]), 1)
     tall = on_tall_surface(p["u"], w, np.minimum(p["v_bottom"], disparity.shape[0] - 1), p["disparity"],
-                           disparity, camera, cfg.max_obstacle_height_m, cfg.fit_tol_px, cfg.fit_tol_rel)
+                           disparity, camera, cfg.max_obstacle_height_m, cfg.fit_tol_px, cfg.fit_tol_rel,
+                           cfg.tall_surface_reach_px)
     return select(cols, ~tall)

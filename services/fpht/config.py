@@ -43,7 +43,7 @@ class FphtConfig(BaseModel):
                                              "float32 rounding, slower)")
     second_stage: bool = Field(True, description="run the 1/4 px second stage on candidate patches")
     refine_margin: float | None = Field(
-        4.0, ge=0, le=1e6,
+        2.0, ge=0, le=1e6,
         description="patches whose first (1 px) stage gives T > gamma - refine_margin get the 1/4 px second "
                     "stage; None = every tested patch")
     fine_step_px: float = Field(0.25, gt=0, le=1, description="sample spacing of the second stage, px")
@@ -67,11 +67,10 @@ class FphtConfig(BaseModel):
                     "more FPHT work). FPHT alone is then at 44.8 % detection and 1.70 FP per frame there; its own "
                     "≤ 0.5 FP point is γ = 160 (17.2 %; `python -m services.fpht.tune`, services/fpht/MODEL.md §8)")
     gamma_far: float | None = Field(
-        9.0, ge=-1000.0, le=10000.0,
-        description="γ of the far band (input resolution, road beyond split_m), where obstacles are a few pixels "
-                    "tall and their T stays low; None = gamma. 9 on data/tune2048 (services.fusion.tune --fpht "
-                    "gamma_far=…): FPHT 44.8 % -> 48.3 % at 1.70 -> 2.20 FP per frame, Fusion-Prob at <= 0.5 FP "
-                    "39.7 -> 41.4 %; 4 gave the same Fusion-Prob with FPHT at 56.9 % / 3.15")
+        4.0, ge=-1000.0, le=10000.0,
+        description="γ a far-band patch (input resolution, road beyond split_m) needs to be a point, where "
+                    "obstacles are a few pixels tall and their T stays low; None = gamma. With "
+                    "min_cluster_t_sum deciding the clusters, 4 on data/tune2048 (services/fpht/MODEL.md §8)")
     noise_sigma: float | None = Field(None, gt=0, le=64,
                                       description="grey-level noise σ of one image; None = estimated per frame")
     noise_sigma_min: float = Field(1.0, gt=0, le=64, description="floor of the estimated σ, grey levels")
@@ -105,7 +104,14 @@ class FphtConfig(BaseModel):
     cluster_disparity_tol_rel: float = Field(0.1, ge=0, le=1)
     min_cluster_llr: float = Field(0.0, ge=0, le=1e6,
                                    description="clusters need a mean −llr (= T/2) above gamma/2 + this")
-    min_cluster_points: int = Field(2, ge=1, le=1000, description="smaller clusters are discarded")
+    min_cluster_points: int = Field(1, ge=1, le=1000, description="smaller clusters are discarded")
+    min_stixel_t_sum: float = Field(10.0, ge=0, le=1e7, description="each stixel's own points' T must add up to this "
+                                                                   "(0 = no such test). 10 on data/tune2048: FPHT 1.57 -> 1.45 FP per frame at the same 53.4 %")
+    min_cluster_t_sum: float = Field(30.0, ge=0, le=1e7,
+                                     description="clusters need their points' T to add up to this (0 = no such test; "
+                                                 "γ then decides per point). 30 with gamma_far 4 and one-point "
+                                                 "clusters on data/tune2048: FPHT 48.3 -> 55.2 % detection at 2.05 "
+                                                 "-> 2.08 FP per frame (MODEL.md §8)")
     fit_to_sgm: bool = Field(True, description="shrink each stixel to the SGM pixels at its disparity "
                                                "(where there are at least fit_min_share of them)")
     fit_min_share: float = Field(0.2, ge=0, le=1)
@@ -116,6 +122,13 @@ class FphtConfig(BaseModel):
     drop_tall_surfaces: bool = Field(True, description="drop stixels on surfaces SGM sees rising higher than "
                                                        "max_obstacle_height_m (cars, walls, posts; "
                                                        "detector.on_tall_surface)")
+    far_range_limit: bool = Field(True, description="in the far band, SGM values at the road's disparity of its last "
+                                                    "row or more always occlude, and obstacle points nearer than "
+                                                    "that are the near band's (bands.detect_bands)")
+    tall_surface_reach_px: int = Field(8, ge=0, le=256,
+                                       description="the tall-surface test also tries the stixel's columns shifted "
+                                                   "by up to this many px (of the disparity it runs on) either way: "
+                                                   "patches fatten a car onto the road beside it")
     cell_lift: float = Field(0.5, ge=-1, le=1,
                              description="a point's cell (stride_v rows) is lifted by this many strides above "
                                          "its patch centre")

@@ -223,7 +223,8 @@ def fit_to_disparity(u: np.ndarray, width: np.ndarray, v_top: np.ndarray, v_bot:
 
 
 def on_tall_surface(u: np.ndarray, width: np.ndarray, v_bot: np.ndarray, disp: np.ndarray, disparity: np.ndarray,
-                    camera: CameraModel, max_height_m: float, tol_px: float, tol_rel: float) -> np.ndarray:
+                    camera: CameraModel, max_height_m: float, tol_px: float, tol_rel: float,
+                    reach_px: int = 0) -> np.ndarray:
     """(n,) bool: stixels whose surface SGM sees rising higher than ``max_height_m`` above their foot.
 
     Lost cargo is at most max_height_m tall. A vertical surface that SGM still finds at the
@@ -231,16 +232,28 @@ def on_tall_surface(u: np.ndarray, width: np.ndarray, v_bot: np.ndarray, disp: n
     (on at least half of the stixel's columns' pixels there) is a car, a wall or a post: the
     points on its lower edge and its wheels are real vertical surfaces, but not obstacles on the
     road. Where those rows are outside the image the stixel is not judged (False).
+
+    ``reach_px`` also tries the stixel's window shifted by up to that many columns either way:
+    a patch straddling a car's edge matches the car's disparity (the car's side of the patch
+    carries the texture), so patch tests fatten the car by up to a patch onto the road beside
+    it, where the rows above are not the car.
     """
     tall = np.zeros(len(u), bool)
     fb = camera.fx * camera.baseline_m
+    w_img = disparity.shape[1]
     for i in range(len(u)):
         rows = camera.fy * max_height_m * disp[i] / fb  # rows of max_height_m at Z = fb / d
         v0, v1 = int(np.floor(v_bot[i] - 1.6 * rows)), int(np.ceil(v_bot[i] - 1.1 * rows))
         if v0 < 0 or v1 <= v0:
             continue
-        win = disparity[v0:v1, u[i]:u[i] + width[i]]
-        tall[i] = bool(np.mean(np.abs(win - disp[i]) <= tol_px + tol_rel * disp[i]) >= 0.5)
+        a, b = max(int(u[i]) - reach_px, 0), min(int(u[i] + width[i]) + reach_px, w_img)
+        agree = np.abs(disparity[v0:v1, a:b] - disp[i]) <= tol_px + tol_rel * disp[i]
+        share = agree.mean(axis=0)  # per column
+        n = min(int(width[i]), len(share))
+        if n < 1:
+            continue
+        window = np.convolve(share, np.full(n, 1.0 / n), mode="valid")  # every width-wide window
+        tall[i] = bool(window.max() >= 0.5)
     return tall
 
 
@@ -255,6 +268,10 @@ def _kept_points(points: np.ndarray, stats: PatchStats, cfg: FphtConfig):
     sizes = np.bincount(lab)
     mean_t = np.bincount(lab, weights=stats.t[ii, jj]) / sizes
     keep = (sizes[lab] >= cfg.min_cluster_points) & (mean_t[lab] > cfg.gamma + 2.0 * cfg.min_cluster_llr)
+    if cfg.min_cluster_t_sum > 0:
+        # the evidence of a cluster is the sum of its patches' statistics (2·log Λ each): a small
+        # obstacle gives a few moderate T where no single one passes a strict γ
+        keep &= (mean_t * sizes)[lab] >= cfg.min_cluster_t_sum
     return (ii[keep], jj[keep], lab[keep]) if keep.any() else None
 
 
@@ -304,7 +321,7 @@ def _checked_against_sgm(g: dict, disparity: np.ndarray, camera: CameraModel, cf
         g = {k: v[keep] for k, v in g.items()}
     if cfg.drop_tall_surfaces:
         keep = ~on_tall_surface(g["u"], g["width"], g["v_bottom"], g["disparity"], disparity, camera,
-                                cfg.max_obstacle_height_m, cfg.fit_tol_px, cfg.fit_tol_rel)
+                                cfg.max_obstacle_height_m, cfg.fit_tol_px, cfg.fit_tol_rel, cfg.tall_surface_reach_px)
         g = {k: v[keep] for k, v in g.items()}
     return g
 
@@ -322,6 +339,9 @@ def stixels_from_points(points: np.ndarray, stats: PatchStats, grid: Grid, camer
     if kept is None:
         return make_columns(0)
     g = _group_columns(*kept, stats, grid, cfg, shape)
+    if cfg.min_stixel_t_sum > 0:  # each stixel must carry evidence of its own, not only its cluster's
+        strong = -2.0 * g["llr"] * g["n_points"] >= cfg.min_stixel_t_sum
+        g = {k: v[strong] for k, v in g.items()}
     if disparity is not None:
         g = _checked_against_sgm(g, disparity, camera, cfg)
     n = len(g["u"])
@@ -341,6 +361,7 @@ class Diagnostics:
     patches: int = 0  # grid patches
     tested: int = 0  # patches both hypotheses were tested on (textured, inside the right image)
     untestable: int = 0  # tested patches left out: the right camera cannot see their road
+    nearer: int = 0  # obstacle points left out: nearer than the band's disparity range (not its own)
     points: int = 0  # obstacle points
     stixels: int = 0
 
@@ -352,8 +373,12 @@ class Diagnostics:
 
 
 def detect_grid(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, camera: CameraModel,
-                cfg: FphtConfig) -> tuple[dict[str, np.ndarray], Diagnostics]:
-    """FPHT stixels and counts on one grid: float32 grey images, disparity and camera of one size."""
+                cfg: FphtConfig, max_disparity: float | None = None) -> tuple[dict[str, np.ndarray], Diagnostics]:
+    """FPHT stixels and counts on one grid: float32 grey images, disparity and camera of one size.
+
+    ``max_disparity``: the end of a band's SGM range (services.fpht.bands). SGM there reports any
+    nearer surface at about that value, so such pixels always occlude (at least as much as that
+    disparity says), and obstacle points beyond it are left to the band that sees them."""
     grid = patch_grid(disparity.shape, camera, cfg)
     if len(grid.v_s) == 0 or len(grid.u_s) == 0:
         return make_columns(0), Diagnostics()
@@ -364,6 +389,11 @@ def detect_grid(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, came
         # where SGM's left-right check fails the right camera mostly sees something else
         # (occlusion beside a nearer surface): two bad fits, no decision
         points &= sgm_valid_share(disparity, grid, sums=sums) >= cfg.min_sgm_valid_share
+    nearer = np.zeros(grid.shape, bool)
+    if max_disparity is not None:
+        nearer = points & (stats.alpha_o > max_disparity)
+        points &= ~nearer
+    near_px = np.inf if max_disparity is None else float(max_disparity)
     untestable = np.zeros(grid.shape, bool)
     if cfg.visibility:
         road_d = np.maximum(road_disparity(np.arange(disparity.shape[0]), camera), 0.0)
@@ -372,18 +402,19 @@ def detect_grid(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, came
             hidden = kernels.hidden_share(
                 np.ascontiguousarray(disparity, np.float32), road_d.astype(np.float32), grid.v_s.astype(np.int64),
                 grid.u_s.astype(np.int64), grid.size, cfg.visibility_tol_px, cfg.tall_occluders_only,
-                cfg.max_obstacle_height_m * fy_over_fb, cfg.fit_tol_px, cfg.fit_tol_rel)
+                cfg.max_obstacle_height_m * fy_over_fb, cfg.fit_tol_px, cfg.fit_tol_rel, near_px)
         else:
             occluder = None
             if cfg.tall_occluders_only:
                 occluder = tall_surface_mask(disparity, fy_over_fb, cfg.max_obstacle_height_m, cfg.fit_tol_px,
-                                             cfg.fit_tol_rel)
+                                             cfg.fit_tol_rel, near_px)
             hidden = hidden_share(disparity, road_d, grid, cfg.visibility_tol_px, occluder)
         untestable = stats.valid & (hidden > cfg.max_hidden_share)
         points &= ~untestable
     cols = stixels_from_points(points, stats, grid, camera, cfg, disparity.shape, disparity)
     diag = Diagnostics(patches=int(grid.shape[0] * grid.shape[1]), tested=int(stats.valid.sum()),
-                       untestable=int(untestable.sum()), points=int(points.sum()), stixels=len(cols["u"]))
+                       untestable=int(untestable.sum()), nearer=int(nearer.sum()), points=int(points.sum()),
+                       stixels=len(cols["u"]))
     return cols, diag
 
 

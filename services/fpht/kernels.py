@@ -296,9 +296,11 @@ def fine_stage(left, images, row0, v_s, u_s, P, alpha_o, alpha_f, slants, step, 
 
 
 @numba.njit(cache=True)
-def hidden_share(disparity, road_d, v_s, u_s, P, tol_px, tall_only, up_per_px, fit_tol_px, fit_tol_rel):
+def hidden_share(disparity, road_d, v_s, u_s, P, tol_px, tall_only, up_per_px, fit_tol_px, fit_tol_rel,
+                 near_px=np.inf):
     """visibility.hidden_share (with visibility.tall_surface_mask as the occluders when
-    ``tall_only``) on the grid's rows only, the same float32 steps: (Gi, Gj) float64.
+    ``tall_only``, and every pixel at ``near_px`` or more) on the grid's rows only, the same
+    float32 steps: (Gi, Gj) float64.
 
     up_per_px = max_height_m · fy / (fx·B): rows of max_height_m per px of disparity.
     """
@@ -321,7 +323,7 @@ def hidden_share(disparity, road_d, v_s, u_s, P, tol_px, tall_only, up_per_px, f
         for u in range(w - 1, -1, -1):
             d = disparity[r, u]
             ok = d > 0
-            if ok and tall_only:
+            if ok and tall_only and not d >= near_px:
                 up = int(np.rint(np.float32(k * d)))
                 ra = min(max(r - up, 0), h - 1)
                 ok = up > 0 and abs(np.float32(disparity[ra, u] - d)) <= np.float32(tol_a + np.float32(tol_r * d))
@@ -438,6 +440,6 @@ def warm_up() -> None:
     coarse_sweep(img, stack, 0, v_s, u_s, P, np.zeros((1, 1), np.float32), 0.1, 1, 1, np.float32(1.0))
     fine_stage(img, stack, 0, v_s, u_s, P, np.zeros(1, np.float32), np.zeros(1, np.float32),
                np.zeros((1, 1), np.float32), 0.25, 1)
-    hidden_share(img, np.zeros(2 * P, np.float32), v_s, u_s, P, 1.0, True, 1.0, 0.5, 0.02)
+    hidden_share(img, np.zeros(2 * P, np.float32), v_s, u_s, P, 1.0, True, 1.0, 0.5, 0.02, np.inf)
     disparity_sums(img, v_s, u_s, P)
     cluster_labels(np.zeros((1, 1), np.bool_), np.zeros((1, 1), np.float32), 1.5, 0.1)

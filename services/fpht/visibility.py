@@ -35,18 +35,20 @@ from services.fpht.hypotheses import Grid
 
 
 def tall_surface_mask(disparity: np.ndarray, fy_over_fb: float, max_height_m: float,
-                      tol_px: float = 1.0, tol_rel: float = 0.02) -> np.ndarray:
+                      tol_px: float = 1.0, tol_rel: float = 0.02, near_px: float = np.inf) -> np.ndarray:
     """(h, w) bool: pixels whose surface SGM still sees ``max_height_m`` higher up (same column).
 
     ``fy_over_fb`` = fy / (fx·B): a height of h metres at disparity d spans h·d·fy/(fx·B) rows.
-    Where that row lies above the image the top row stands in for it.
+    Where that row lies above the image the top row stands in for it. Pixels at ``near_px`` or
+    more are always in the mask: a band whose SGM range ends there sees nearer surfaces as its
+    last disparity, a lower bound of theirs.
     """
     d = np.asarray(disparity, np.float32)
     h, w = d.shape
     up = np.rint(max_height_m * fy_over_fb * d).astype(np.int64)
     rows = np.clip(np.arange(h)[:, None] - up, 0, h - 1)
     above = np.take_along_axis(d, rows, axis=0)
-    return (d > 0) & (up > 0) & (np.abs(above - d) <= tol_px + tol_rel * d)
+    return (d > 0) & (((up > 0) & (np.abs(above - d) <= tol_px + tol_rel * d)) | (d >= near_px))
 
 
 def nearest_right(disparity: np.ndarray, occluder: np.ndarray | None = None) -> np.ndarray:

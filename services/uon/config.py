@@ -71,9 +71,11 @@ class UonConfig(BaseModel):
                                               "(0 = the paper's argmax-only rule; 0.8 chosen for the shipped model on "
                                               "data/tune2048, rendered with training seeds and never trained on, "
                                               "models/MODEL_CARD.md)")
-    view: Literal["full", "bands"] = Field("full", description="full: the whole image at input_width; bands: the "
+    view: Literal["full", "bands"] = Field("bands", description="full: the whole image at input_width; bands: the "
                                            "far band at the camera's resolution and the near band downsampled "
-                                           "(services/common/bands.py), merged on the input grid")
+                                           "(services/common/bands.py), merged on the input grid. bands: "
+                                           "Fusion-Prob at <= 0.5 FP per frame 44.8 % vs 41.4 % on data/tune2048 "
+                                           "(models/MODEL_CARD.md)")
     split_m: float = Field(bands.SPLIT_M, gt=0.0, le=200.0, description="road distance where the far band ends (bands view), m")
     far_scale: float = Field(bands.FAR_SCALE, gt=0.0, le=1.0, description="far band processing scale (bands view)")
     near_scale: float = Field(bands.NEAR_SCALE, gt=0.0, le=1.0, description="near band processing scale (bands view)")

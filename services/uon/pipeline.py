@@ -58,9 +58,10 @@ def heatmap_probs(model: UonModel, left: np.ndarray, camera: CameraModel, cfg: U
     ``cfg.view`` "full": the whole image at ``cfg.input_width`` (the grid is that size).
     ``cfg.view`` "bands": the far band at the camera's own resolution and the near band downsampled
     (:func:`services.common.bands.band_layout`), merged on the input image's grid
-    (:func:`banded_probs`). Either way the temperature ``cfg.temperature`` calibrates the softmax.
+    (:func:`banded_probs`); inputs no wider than ``cfg.input_width`` have nothing finer to see
+    and take the full view. Either way the temperature ``cfg.temperature`` calibrates the softmax.
     """
-    if cfg.view == "bands":
+    if cfg.view == "bands" and camera.width > cfg.input_width:
         probs = banded_probs(model, left, camera, cfg)
     else:
         probs = model.predict(left, cfg.input_width)

@@ -105,3 +105,30 @@ class TestConfig:
 
         with pytest.raises(ValidationError):
             FphtConfig(**kw)
+
+
+def test_pixels_at_the_end_of_a_bands_range_always_occlude():
+    """A far band's SGM reports a nearer car at its last disparity: such pixels hide road (as at
+    least that near) even where the rows above are not the car."""
+    from services.fpht.visibility import tall_surface_mask
+
+    d = np.full((40, 30), 4.0, np.float32)
+    d[30:, 20:] = 12.0  # 10 rows of a surface: nothing at its disparity 0.6 m higher up
+    plain = tall_surface_mask(d, fy_over_fb=1.0, max_height_m=1.0)
+    assert not plain[30:, 20:].any()
+    assert tall_surface_mask(d, fy_over_fb=1.0, max_height_m=1.0, near_px=12.0)[30:, 20:].all()
+
+
+def test_tall_surface_test_reaches_beside_the_stixel():
+    """A stixel on the road just left of a car matches the car's disparity (patch fattening); the
+    car rises above the columns beside it, not above its own."""
+    from services.common.geometry import LAF_CAMERA_2048
+    from services.fpht.detector import on_tall_surface
+
+    cam = LAF_CAMERA_2048.scaled(1024)
+    d = np.full((cam.height, cam.width), 5.0, np.float32)
+    d[:, 508:540] = 20.0  # a car's body from column 508 on, as tall as the image
+    args = (np.array([500]), np.array([8]), np.array([400]), np.array([20.0]), d, cam, 0.6, 0.5, 0.02)
+    assert not on_tall_surface(*args)[0]
+    assert on_tall_surface(*args, reach_px=8)[0]
+    assert not on_tall_surface(*args[:4], np.full_like(d, 5.0), *args[5:], reach_px=8)[0]

@@ -61,11 +61,13 @@ def test_visibility_and_sgm_sums_compiled_equal_numpy(box):
     _, _, disp, cam, grid = box
     fy_over_fb = cam.fy / (cam.fx * cam.baseline_m)
     road_d = np.maximum(road_disparity(np.arange(disp.shape[0]), cam), 0.0)
-    for tall in (True, False):
-        occ = tall_surface_mask(disp, fy_over_fb, 0.6, 0.5, 0.02) if tall else None
+    near = float(np.percentile(disp[disp > 0], 90))  # a band whose SGM range ended there
+    for tall, near_px in ((True, np.inf), (False, np.inf), (True, near)):
+        occ = tall_surface_mask(disp, fy_over_fb, 0.6, 0.5, 0.02, near_px) if tall else None
         ref = hidden_share(disp, road_d, grid, 1.0, occ)
         got = kernels.hidden_share(disp, road_d.astype(np.float32), grid.v_s.astype(np.int64),
-                                   grid.u_s.astype(np.int64), grid.size, 1.0, tall, 0.6 * fy_over_fb, 0.5, 0.02)
+                                   grid.u_s.astype(np.int64), grid.size, 1.0, tall, 0.6 * fy_over_fb, 0.5, 0.02,
+                                   near_px)
         assert np.array_equal(got, ref)
     assert (ref > 0).any()
     assert np.array_equal(initial_disparity(disp, grid, cam, 0.3, compiled=True),

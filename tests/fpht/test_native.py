@@ -16,9 +16,9 @@ from tests.fpht import scenes
 
 pytestmark = pytest.mark.slow
 
-# The default γ (16, 9 in the far band) was chosen with the fusion on held-out frames
-# (FphtConfig.gamma); a 5 cm box at 20 m scores T ≈ 20–40, so the box is looked for at γ = 16 in
-# both bands. The things that must not be obstacles are checked at that point and at the defaults.
+# The default γ (16; 4 per far-band point, with the clusters decided by their sum of T) was chosen
+# with the fusion on held-out frames (FphtConfig.gamma); a 5 cm box at 20 m scores T ≈ 20–40, so the
+# box is looked for at γ = 16 in both bands. The things that must not be obstacles are checked at that point and at the defaults.
 SENSITIVE = dict(gamma=16.0, gamma_far=16.0)
 
 
@@ -52,6 +52,30 @@ def test_the_far_band_decides_with_its_own_gamma():
     assert m.detected == {r.objects[0]["instance_id"]}
     _, _, _, m = run("box5", gamma=16.0, gamma_far=1000.0)
     assert m.detected == set()  # the box stands in the far band: its γ decides
+
+
+def test_a_cluster_of_weak_points_is_decided_by_its_sum():
+    """No patch on the box reaches T = 45, yet its points together do: the cluster's evidence is
+    the sum of its patches' statistics (FphtConfig.min_cluster_t_sum)."""
+    r, _, _, m = run("box5", gamma_far=45.0, min_cluster_t_sum=0.0)
+    assert m.detected == set()
+    r, _, _, m = run("box5", gamma_far=4.0, min_cluster_t_sum=45.0)
+    assert m.detected == {r.objects[0]["instance_id"]} and m.n_fp == 0
+
+
+def test_the_far_band_leaves_nearer_surfaces_to_the_near_band():
+    """The far band's SGM range ends near the road's disparity at its last row; the parked car
+    reaches into its rows nearer than that. Those points are counted and not the far band's."""
+    from services.common.geometry import road_disparity
+
+    r, cols, diag, _ = run("car")
+    assert diag["far"].nearer > 0
+    bands = band_layout(r.camera, FphtConfig().split_m)
+    far = bands.owner(cols["v_bottom"])
+    limit = float(road_disparity(np.array([bands.far.v1 - 1]), r.camera)[0])
+    assert (cols["disparity"][far] <= limit).all()
+    _, _, off, _ = run("car", far_range_limit=False)
+    assert off["far"].nearer == 0
 
 
 def test_box_is_missed_at_half_resolution():
@@ -93,8 +117,10 @@ def test_road_a_parked_car_hides_is_counted_untestable(gamma):
     assert hidden > flat["far"].untestable + flat["near"].untestable + 20
 
 
-@pytest.mark.xfail(strict=True, reason="known: two stixels beside the car remain, one on road left of its "
-                                       "receding side, one a row under its wheel (services/fpht/MODEL.md §8)")
+@pytest.mark.xfail(strict=True, reason="known: stixels beside the car remain: a column on the road left of its "
+                                       "receding side (strong T, above the rows the tall-surface test reads), "
+                                       "one under it, and two weak ones at a lane marking's end (services/fpht/"
+                                       "MODEL.md §6c)")
 def test_nothing_beside_a_parked_car_is_an_obstacle():
     assert run("car")[3].n_fp == 0
 

@@ -45,7 +45,8 @@ class OracleModel:
 
 def oracle_pipeline(scene, processing_width, with_fpht=True, prob_variants=None):
     stereo_cfg = StereoConfig(processing_width=processing_width, num_disparities=48)
-    uon_cfg = UonConfig(input_width=scene.camera.width, stixel_width=4, min_confidence=0.0)
+    # the oracle stands in for the network on the whole image (the "full" view)
+    uon_cfg = UonConfig(input_width=scene.camera.width, stixel_width=4, min_confidence=0.0, view="full")
     return Pipeline(
         stereo=StereoStep(stereo_cfg),
         uon=UonStep(uon_cfg, OracleModel(scene)),

@@ -12,6 +12,7 @@ import numpy as np
 from proto import messages as m
 from proto import streams
 from proto.schema import encode
+from services.fusion.config import FusionConfig
 from tests.common.echo_service import EchoNode
 from tests.conftest import wait_for
 from tests.gateway.conftest import AUTH, InProcessService
@@ -54,7 +55,7 @@ def test_config_reads(gateway):
     allc = client.get("/config").json()["services"]
     assert allc["echo"] == {"service": "echo", "revision": 0, "config": {"gain": 1.0, "refuse_gain": -1.0},
                             "source": "default", "stamp_ns": None}
-    assert allc["fusion"]["config"]["p_thresh"] == 0.7
+    assert allc["fusion"]["config"]["p_thresh"] == FusionConfig().p_thresh
     one = client.get("/config/echo").json()
     assert one["schema"]["properties"]["gain"]["maximum"] == 10.0
     r = client.get("/config/nosuch")
@@ -83,7 +84,7 @@ def test_nobody_acknowledging_is_a_504_and_changes_nothing(gateway):
     client, _ = gateway
     r = client.patch("/config/fusion", json={"p_thresh": 0.6}, headers=AUTH)
     assert r.status_code == 504 and "acknowledged" in r.json()["detail"]["msg"]
-    assert client.get("/config/fusion").json()["config"]["p_thresh"] == 0.7
+    assert client.get("/config/fusion").json()["config"]["p_thresh"] == FusionConfig().p_thresh
     assert client.get("/config/history").json() == {"history": []}
 
 

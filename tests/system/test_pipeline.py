@@ -25,6 +25,7 @@ from proto import streams
 from proto.codec import decode_obj
 from proto.schema import decode
 from services.common.bus import BusOptions, open_session
+from services.fusion.config import FusionConfig
 from tests.conftest import Processes, wait_for
 from tests.system.up import start_up
 
@@ -163,7 +164,7 @@ def test_config_patch_is_acknowledged_and_changes_the_next_outputs(system):
     assert up.patch("/config/fusion", {"p_thresh": 0.9}, auth=False).status_code == 401
     bad = up.patch("/config/fusion", {"p_thresh": 1.5})
     assert bad.status_code == 422 and bad.json()["detail"][0]["loc"] == ["body", "p_thresh"]
-    assert up.get("/config/fusion").json()["config"]["p_thresh"] == 0.7
+    assert up.get("/config/fusion").json()["config"]["p_thresh"] == FusionConfig().p_thresh
 
     r = up.patch("/config/fusion", {"p_thresh": 0.0})
     assert r.status_code == 200, r.text

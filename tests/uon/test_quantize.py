@@ -11,7 +11,8 @@ from services.uon.inference import load_checked
 from services.uon.labels import BACKGROUND, FREE, OBSTACLE
 from services.uon.quantize import calibration_inputs, quantize
 
-W, H = 256, 128
+# wider than UonConfig's input_width, so that the bands view runs (narrower inputs take the full view)
+W, H = 2048, 1024
 CAM = LAF_CAMERA_2048.scaled(W)
 
 
@@ -19,9 +20,9 @@ def _frame(seed: int) -> np.ndarray:
     """A grey road below a black sky with a red block: the colour oracle's three classes."""
     rng = np.random.default_rng(seed)
     img = np.zeros((H, W, 3), np.uint8)
-    img[64:] = 100
-    v, u = rng.integers(70, 110), rng.integers(0, W - 20)
-    img[v:v + 10, u:u + 16] = (255, 0, 0)
+    img[H // 2:] = 100
+    v, u = rng.integers(H * 70 // 128, H * 110 // 128), rng.integers(0, W - 160)
+    img[v:v + 80, u:u + 128] = (255, 0, 0)
     return img
 
 
@@ -106,8 +107,9 @@ def test_shipped_int8_model_is_close_to_the_float_model_on_a_rendered_frame():
                color=(0.6, 0.45, 0.25))
     r = render(simple_scene(obstacles=[box], seed=3), cam, noise_sigma=1.0, seed=3)
     on_box = classes_from_labels(r.labels) == OBSTACLE
-    for view in ("full", "bands"):
-        c = cfg.model_copy(update={"view": view})
+    # the bands view runs only on inputs wider than input_width: at 512 the near band is half this frame
+    for view, width in (("full", cfg.input_width), ("bands", 512)):
+        c = cfg.model_copy(update={"view": view, "input_width": width})
         pf, pq = heatmap_probs(f, r.left, r.camera, c), heatmap_probs(q, r.left, r.camera, c)
         d = np.abs(pq - pf)
         # measured (full / bands): mean 0.0020 / 0.0009, 99th percentile 0.038 / 0.022, argmax agreement

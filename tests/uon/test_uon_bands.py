@@ -10,7 +10,7 @@ from services.common.bands import band_layout
 from services.common.ego import cells_from_mask
 from services.common.geometry import LAF_CAMERA_2048
 from services.uon.config import UonConfig
-from services.uon.inference import load_checked
+from services.uon.inference import UonModel, load_checked
 from services.uon.labels import BACKGROUND, OBSTACLE
 from services.uon.pipeline import banded_probs, calibrate, heatmap_probs, stixels_from_probs
 
@@ -19,6 +19,9 @@ CAM = LAF_CAMERA_2048.scaled(512)  # 512 x 256
 
 class Recorder:
     """A stand-in network: records the input sizes it is run on, answers 'obstacle' everywhere."""
+
+    input_width = None
+    predict = UonModel.predict  # the full view's pre-processing, then run()
 
     def __init__(self):
         self.shapes = []
@@ -45,6 +48,17 @@ def test_bands_run_far_rows_at_native_and_near_rows_downsampled():
     assert (probs[BACKGROUND, ~covered] == 1.0).all()
     assert np.allclose(probs[OBSTACLE, covered], 1.0)
     assert np.allclose(probs.sum(axis=0), 1.0)
+
+
+def test_bands_only_where_the_input_is_wider_than_input_width():
+    """The bands view adds the camera's own resolution; an input no wider than input_width has
+    nothing finer to show, so it gets the one full view (the near band would only lose detail)."""
+    img = np.zeros((CAM.height, CAM.width, 3), np.uint8)
+    for width, calls in ((CAM.width, 1), (CAM.width // 2, 2)):
+        net = Recorder()
+        probs = heatmap_probs(net, img, CAM, UonConfig(view="bands", input_width=width))
+        assert len(net.shapes) == calls, width
+        assert probs.shape[1:] == (CAM.height, CAM.width)
 
 
 def test_bands_refuse_a_camera_of_another_size():

@@ -30,7 +30,7 @@ class FakeClock:
 
 @pytest.fixture
 def node(oracle_model):
-    n = UonNode(RecordingSession(), config=UonConfig(model_path=str(oracle_model), input_width=128,
+    n = UonNode(RecordingSession(), config=UonConfig(model_path=str(oracle_model), input_width=128, view="full",
                                                      stixel_width=4, disparity_wait_ms=30, intra_op_threads=1,
                                                      pace="camera"))
     n.clock = FakeClock()
@@ -109,7 +109,7 @@ def test_missing_model_fails_setup_naming_the_file(tmp_path):
 
 @pytest.fixture
 def paced(oracle_model):
-    n = UonNode(RecordingSession(), config=UonConfig(model_path=str(oracle_model), input_width=128,
+    n = UonNode(RecordingSession(), config=UonConfig(model_path=str(oracle_model), input_width=128, view="full",
                                                      stixel_width=4, intra_op_threads=1, stereo_silent_s=1.0))
     n.clock = FakeClock()
     n.setup()

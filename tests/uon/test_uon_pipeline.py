@@ -15,7 +15,7 @@ def model(oracle_model):
 
 def test_run_uon_reports_input_pixels_at_any_processing_width(model):
     for width in (128, 256, 512):
-        res = run_uon(model, scene(), CAM, UonConfig(input_width=width, stixel_width=8 * width // W),
+        res = run_uon(model, scene(), CAM, UonConfig(input_width=width, stixel_width=8 * width // W, view="full"),
                       np.full((H, W), 5.0, np.float32))
         assert res.probs.shape == (3, width // 2, width)
         assert res.columns["u"].tolist() == [64, 72], width

@@ -36,7 +36,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--threads", type=int, default=None, help="onnxruntime intra-op threads")
     parser.add_argument("--width", type=int, default=None,
                         help="processing width of SGM, UON and FPHT, px (default: the services' configs, 1024)")
-    parser.add_argument("--p-thresh", type=float, default=None, help="Fusion-Prob threshold (default 0.7)")
+    parser.add_argument("--p-thresh", type=float, default=None, help="Fusion-Prob threshold (default: the fusion config's p_thresh)")
     parser.add_argument("--set", action="append", default=[], metavar="SERVICE.FIELD=JSON",
                         help="config override for stereo, uon, fpht or fusion, e.g. --set uon.stixel_width=4 (repeatable)")
     parser.add_argument("--stixels-out", default=None, metavar="FILE.jsonl",

@@ -18,6 +18,7 @@ import numpy as np
 from services.eval.metric import FrameTruth, MetricConfig, ignore_band_px
 from services.eval.misses import MissSheet, contact_sheet
 from services.eval.pixel import PixelTally
+from services.fusion.config import FusionConfig
 from services.eval.prior import FphtPriorTally
 from services.eval.tally import GtObject, MethodTally, ThresholdSweep
 
@@ -65,15 +66,15 @@ def gt_objects(frame) -> list[GtObject]:
 
 class Evaluation:
     def __init__(self, methods: Iterable[str], metric: MetricConfig = MetricConfig(),
-                 thresholds=SWEEP_THRESHOLDS, fusion_prior: float = 0.5, fusion_thresh: float = 0.7,
+                 thresholds=SWEEP_THRESHOLDS, fusion_prior: float | None = None, fusion_thresh: float | None = None,
                  sheet: MissSheet | None = None) -> None:
         """``fusion_prior`` / ``fusion_thresh``: p_UOpr the candidates' confidences were computed
         with and the working threshold (for the sweep over the prior). ``sheet`` collects why
-        each miss is missed (frames given with their left image)."""
+        each miss is missed (frames given with their left image). None: FusionConfig's defaults."""
         self.methods = list(methods)
         self.sheet = sheet
-        self.fusion_prior = fusion_prior
-        self.fusion_thresh = fusion_thresh
+        self.fusion_prior = FusionConfig().p_prior if fusion_prior is None else fusion_prior
+        self.fusion_thresh = FusionConfig().p_thresh if fusion_thresh is None else fusion_thresh
         self.metric = metric
         self.thresholds = tuple(thresholds)
         self.tallies = {m: MethodTally() for m in self.methods}

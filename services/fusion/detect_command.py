@@ -30,7 +30,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--threads", type=int, default=None, help="onnxruntime intra-op threads")
     parser.add_argument("--width", type=int, default=None,
                         help="processing width of SGM, UON and FPHT, px (default: the services' configs, 1024)")
-    parser.add_argument("--p-thresh", type=float, default=None, help="Fusion-Prob threshold (default 0.7)")
+    parser.add_argument("--p-thresh", type=float, default=None, help="Fusion-Prob threshold (default: the fusion config's p_thresh)")
 
 
 def read_image(path: str) -> np.ndarray:

@@ -53,6 +53,8 @@ def test_quantise_round_trip():
     q = quantise(p)
     assert q.dtype == np.uint8 and q[0, 0].tolist() == [0, 255, 128]
     assert np.abs(dequantise(q) - p).max() <= 0.5 / 255 + 1e-7
+    r = np.random.default_rng(0).random((3, 64, 96), dtype=np.float32)
+    assert np.array_equal(quantise(r), np.rint(r * 255.0).astype(np.uint8))  # nearest, on any grid
 
 
 def test_processing_shape_keeps_aspect():

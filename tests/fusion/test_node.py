@@ -51,7 +51,7 @@ def test_config_change_moves_the_deadline():
     ack = node.apply_update(update)
     assert ack.accepted and node.join.deadline_s == 0.01
     bad = node.apply_update(m.ConfigUpdate("fusion", 2, {"p_thresh": 1.5}))
-    assert not bad.accepted and "p_thresh" in bad.error and node.config.p_thresh == 0.7
+    assert not bad.accepted and "p_thresh" in bad.error and node.config.p_thresh == FusionConfig().p_thresh
 
 
 def test_a_corridor_publishes_what_it_keeps_out_of_the_lane():

@@ -25,8 +25,8 @@ Example (the Lost and Found rig at 2048×1024):
 
 from __future__ import annotations
 
-import math
 import dataclasses
+import math
 from dataclasses import dataclass
 
 import numpy as np

@@ -18,9 +18,9 @@ import numpy as np
 from services.eval.metric import FrameTruth, MetricConfig, ignore_band_px
 from services.eval.misses import MissSheet, contact_sheet
 from services.eval.pixel import PixelTally
-from services.fusion.config import FusionConfig
 from services.eval.prior import FphtPriorTally
 from services.eval.tally import GtObject, MethodTally, ThresholdSweep
+from services.fusion.config import FusionConfig
 
 SWEEP_THRESHOLDS = tuple(round(t, 2) for t in np.arange(0.0, 1.0001, 0.05))
 SWEEP_PRIORS = (0.001, 0.01, 0.05, 0.1, 0.2, 0.3, 0.5, 0.7, 0.9)

@@ -266,12 +266,12 @@ def _kept_points(points: np.ndarray, stats: PatchStats, cfg: FphtConfig):
     ii, jj = np.nonzero(labels >= 0)
     lab = labels[ii, jj]
     sizes = np.bincount(lab)
-    mean_t = np.bincount(lab, weights=stats.t[ii, jj]) / sizes
-    keep = (sizes[lab] >= cfg.min_cluster_points) & (mean_t[lab] > cfg.gamma + 2.0 * cfg.min_cluster_llr)
+    t_sum = np.bincount(lab, weights=stats.t[ii, jj])
+    keep = (sizes[lab] >= cfg.min_cluster_points) & (t_sum[lab] / sizes[lab] > cfg.gamma + 2.0 * cfg.min_cluster_llr)
     if cfg.min_cluster_t_sum > 0:
         # the evidence of a cluster is the sum of its patches' statistics (2·log Λ each): a small
         # obstacle gives a few moderate T where no single one passes a strict γ
-        keep &= (mean_t * sizes)[lab] >= cfg.min_cluster_t_sum
+        keep &= t_sum[lab] >= cfg.min_cluster_t_sum
     return (ii[keep], jj[keep], lab[keep]) if keep.any() else None
 
 
@@ -389,11 +389,11 @@ def detect_grid(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, came
         # where SGM's left-right check fails the right camera mostly sees something else
         # (occlusion beside a nearer surface): two bad fits, no decision
         points &= sgm_valid_share(disparity, grid, sums=sums) >= cfg.min_sgm_valid_share
-    nearer = np.zeros(grid.shape, bool)
+    nearer, near_px = np.zeros(grid.shape, bool), np.inf
     if max_disparity is not None:
-        nearer = points & (stats.alpha_o > max_disparity)
+        near_px = float(max_disparity)
+        nearer = points & (stats.alpha_o > near_px)
         points &= ~nearer
-    near_px = np.inf if max_disparity is None else float(max_disparity)
     untestable = np.zeros(grid.shape, bool)
     if cfg.visibility:
         road_d = np.maximum(road_disparity(np.arange(disparity.shape[0]), camera), 0.0)

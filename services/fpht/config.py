@@ -92,6 +92,12 @@ class FphtConfig(BaseModel):
     tall_occluders_only: bool = Field(True, description="only surfaces taller than max_obstacle_height_m hide "
                                                         "road (visibility.tall_surface_mask)")
     visibility_tol_px: float = Field(0.5, ge=0, le=64, description="disparity margin of the visibility test, px")
+    skip_tall_share: float | None = Field(
+        0.5, ge=0, le=1,
+        description="patches with more than this share of their SGM pixels on a surface taller than "
+                    "max_obstacle_height_m (visibility.tall_surface_mask: cars, walls, trees) are not tested: "
+                    "no obstacle of the spec, and their stixels would be dropped as tall surfaces. "
+                    "None tests them")
     # --- bands (services/common/bands.py) ---------------------------------------------------------
     split_m: float = Field(FAR_SPLIT_M, gt=0, le=1000,
                            description="road distance between the far band (input resolution) and the near "

@@ -20,7 +20,7 @@ from services.fpht import kernels
 from services.fpht.clusters import label_clusters
 from services.fpht.config import FphtConfig
 from services.fpht.hypotheses import Grid, PatchStats, integral_sums, make_grid, patch_statistics, prepare
-from services.fpht.visibility import hidden_share, tall_surface_mask
+from services.fpht.visibility import hidden_share, tall_share, tall_surface_mask
 from services.stereo.sgm import pair_to_grey, resize_to
 
 
@@ -120,7 +120,8 @@ def _refine_above(cfg: FphtConfig) -> float | None:
 
 
 def evaluate_patches(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, camera: CameraModel,
-                 cfg: FphtConfig, sums: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[Grid, PatchStats]:
+                 cfg: FphtConfig, sums: tuple[np.ndarray, np.ndarray] | None = None,
+                 skip: np.ndarray | None = None) -> tuple[Grid, PatchStats]:
     """Grid and per-patch statistics for grey float32 images already at the disparity's size.
 
     With ``cfg.interleave`` the grid's even columns are tested first; the odd columns only in
@@ -128,8 +129,10 @@ def evaluate_patches(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
     T > γ − refine_margin). Untested patches are left out (valid False, T = 0). Obstacles span
     several patches, so this halves the work on a frame with few candidates and loses little.
     ``sums``: :func:`_valid_sums` on this grid (:func:`patch_grid`), when the caller has them.
+    ``skip``: (Gi, Gj) bool, patches not to test (:func:`on_tall_patches`).
     """
     grid = patch_grid(disparity.shape, camera, cfg)
+    skip = np.zeros(grid.shape, bool) if skip is None else skip
     alpha0 = initial_disparity(disparity, grid, camera, cfg.init_valid_fraction, cfg.compiled, sums)
     if len(grid.v_s) == 0 or len(grid.u_s) == 0:
         return grid, _empty_stats(grid, alpha0)
@@ -143,9 +146,9 @@ def evaluate_patches(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
                                           cfg.free_inclination_samples))
     slant = cfg.slant_scale * road_slant(camera)
     if not cfg.interleave or len(grid.u_s) < 3:
-        return grid, patch_statistics(left, right, grid, alpha0, slant, **kw)
+        return grid, patch_statistics(left, right, grid, alpha0, slant, skip=skip, **kw)
     even = Grid(grid.v_s, grid.u_s[::2], grid.size)
-    st_even = patch_statistics(left, right, even, alpha0[:, ::2], slant, **kw)
+    st_even = patch_statistics(left, right, even, alpha0[:, ::2], slant, skip=skip[:, ::2], **kw)
     out = _empty_stats(grid, alpha0, st_even.sigma)
     _put(out, st_even, slice(None), slice(None, None, 2))
     margin = cfg.refine_margin if cfg.refine_margin is not None else 0.0
@@ -158,7 +161,7 @@ def evaluate_patches(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
     odd = odd[(odd >= 0) & (odd < len(grid.u_s))]
     if len(rows) and len(odd):
         st_odd = patch_statistics(left, right, Grid(grid.v_s[rows], grid.u_s[odd], grid.size),
-                                  alpha0[np.ix_(rows, odd)], slant, **kw)
+                                  alpha0[np.ix_(rows, odd)], slant, skip=skip[np.ix_(rows, odd)], **kw)
         _put(out, st_odd, rows, odd)
     return grid, out
 
@@ -192,7 +195,7 @@ def obstacle_points(stats: PatchStats, cfg: FphtConfig) -> np.ndarray:
 
 def fit_to_disparity(u: np.ndarray, width: np.ndarray, v_top: np.ndarray, v_bot: np.ndarray, disp: np.ndarray,
                      disparity: np.ndarray, tol_px: float, tol_rel: float, min_share: float,
-                     drop_share: float | None = None):
+                     drop_share: float | None = None, compiled: bool = True):
     """Shrink each stixel rectangle to the rows and columns where SGM agrees with its disparity.
 
     A patch that straddles a vertical surface and the road beside or below it reports its point
@@ -201,21 +204,27 @@ def fit_to_disparity(u: np.ndarray, width: np.ndarray, v_top: np.ndarray, v_bot:
     tol_px + tol_rel·d are kept. A stixel with fewer than ``min_share`` agreeing pixels (an
     obstacle SGM smoothed away) keeps its rectangle, unless ``drop_share`` is set and SGM is
     valid on at least that share of it: then SGM contradicts the point and the stixel is dropped.
-    All arrays (n,); returns new copies and a (n,) keep mask.
+    All arrays (n,); returns new copies and a (n,) keep mask. ``compiled``: the numba loop
+    (services.fpht.kernels.fit_boxes), the same result.
     """
-    u, width, v_top, v_bot = (np.array(a, copy=True) for a in (u, width, v_top, v_bot))
+    if compiled:
+        return kernels.fit_boxes(np.asarray(u), np.asarray(width), np.asarray(v_top), np.asarray(v_bot),
+                                 np.ascontiguousarray(disp, np.float32), np.ascontiguousarray(disparity, np.float32),
+                                 tol_px, tol_rel, min_share, -1.0 if drop_share is None else drop_share)
+    u, width, v_top, v_bot = (np.array(a, dtype=np.int64, copy=True) for a in (u, width, v_top, v_bot))
     keep = np.ones(len(u), bool)
     for i in range(len(u)):
+        d = np.float32(disp[i])
         win = disparity[v_top[i]:v_bot[i] + 1, u[i]:u[i] + width[i]]
-        agree = np.abs(win - disp[i]) <= tol_px + tol_rel * disp[i]
+        agree = np.abs(win - d) <= np.float32(tol_px) + np.float32(tol_rel) * d
         if agree.sum() < max(min_share * win.size, 1):
             if drop_share is not None and (win > 0).mean() >= drop_share:
                 keep[i] = False
             continue
-        rows = np.flatnonzero(agree.mean(axis=1) >= 0.5)
+        rows = np.flatnonzero(2 * agree.sum(axis=1) >= agree.shape[1])  # at least half agree
         if len(rows) == 0:
             rows = np.flatnonzero(agree.any(axis=1))
-        cols_ok = agree[rows[0]:rows[-1] + 1].mean(axis=0) >= 0.5
+        cols_ok = 2 * agree[rows[0]:rows[-1] + 1].sum(axis=0) >= rows[-1] - rows[0] + 1
         cols = np.flatnonzero(cols_ok) if cols_ok.any() else np.flatnonzero(agree.any(axis=0))
         v_top[i], v_bot[i] = v_top[i] + rows[0], v_top[i] + rows[-1]
         u[i], width[i] = u[i] + cols[0], cols[-1] - cols[0] + 1
@@ -224,7 +233,7 @@ def fit_to_disparity(u: np.ndarray, width: np.ndarray, v_top: np.ndarray, v_bot:
 
 def on_tall_surface(u: np.ndarray, width: np.ndarray, v_bot: np.ndarray, disp: np.ndarray, disparity: np.ndarray,
                     camera: CameraModel, max_height_m: float, tol_px: float, tol_rel: float,
-                    reach_px: int = 0) -> np.ndarray:
+                    reach_px: int = 0, compiled: bool = True) -> np.ndarray:
     """(n,) bool: stixels whose surface SGM sees rising higher than ``max_height_m`` above their foot.
 
     Lost cargo is at most max_height_m tall. A vertical surface that SGM still finds at the
@@ -236,24 +245,29 @@ def on_tall_surface(u: np.ndarray, width: np.ndarray, v_bot: np.ndarray, disp: n
     ``reach_px`` also tries the stixel's window shifted by up to that many columns either way:
     a patch straddling a car's edge matches the car's disparity (the car's side of the patch
     carries the texture), so patch tests fatten the car by up to a patch onto the road beside
-    it, where the rows above are not the car.
+    it, where the rows above are not the car. ``compiled``: the numba loop
+    (services.fpht.kernels.tall_boxes), the same result.
     """
+    rows_per_px = camera.fy * max_height_m / (camera.fx * camera.baseline_m)  # rows of max_height_m per px of d
+    if compiled:
+        return kernels.tall_boxes(np.asarray(u, np.int64), np.asarray(width, np.int64), np.asarray(v_bot, np.int64),
+                                  np.ascontiguousarray(disp, np.float32), np.ascontiguousarray(disparity, np.float32),
+                                  rows_per_px, tol_px, tol_rel, int(reach_px))
     tall = np.zeros(len(u), bool)
-    fb = camera.fx * camera.baseline_m
     w_img = disparity.shape[1]
     for i in range(len(u)):
-        rows = camera.fy * max_height_m * disp[i] / fb  # rows of max_height_m at Z = fb / d
-        v0, v1 = int(np.floor(v_bot[i] - 1.6 * rows)), int(np.ceil(v_bot[i] - 1.1 * rows))
+        d = np.float32(disp[i])
+        rows = rows_per_px * float(d)
+        v0, v1 = int(np.floor(float(v_bot[i]) - 1.6 * rows)), int(np.ceil(float(v_bot[i]) - 1.1 * rows))
         if v0 < 0 or v1 <= v0:
             continue
         a, b = max(int(u[i]) - reach_px, 0), min(int(u[i] + width[i]) + reach_px, w_img)
-        agree = np.abs(disparity[v0:v1, a:b] - disp[i]) <= tol_px + tol_rel * disp[i]
-        share = agree.mean(axis=0)  # per column
-        n = min(int(width[i]), len(share))
+        n = min(int(width[i]), b - a)
         if n < 1:
             continue
-        window = np.convolve(share, np.full(n, 1.0 / n), mode="valid")  # every width-wide window
-        tall[i] = bool(window.max() >= 0.5)
+        agree = np.abs(disparity[v0:v1, a:b] - d) <= np.float32(tol_px) + np.float32(tol_rel) * d
+        window = np.convolve(agree.sum(axis=0), np.ones(n, np.int64), mode="valid")  # every width-wide window
+        tall[i] = bool(2 * window.max() >= n * (v1 - v0))  # agreeing on half its pixels
     return tall
 
 
@@ -316,12 +330,13 @@ def _checked_against_sgm(g: dict, disparity: np.ndarray, camera: CameraModel, cf
     if cfg.fit_to_sgm:
         u, width, v_top, v_bot, keep = fit_to_disparity(
             g["u"], g["width"], g["v_top"], g["v_bottom"], g["disparity"], disparity, cfg.fit_tol_px,
-            cfg.fit_tol_rel, cfg.fit_min_share, cfg.fit_drop_share)
+            cfg.fit_tol_rel, cfg.fit_min_share, cfg.fit_drop_share, cfg.compiled)
         g = {**g, "u": u, "width": width, "v_top": v_top, "v_bottom": v_bot}
         g = {k: v[keep] for k, v in g.items()}
     if cfg.drop_tall_surfaces:
         keep = ~on_tall_surface(g["u"], g["width"], g["v_bottom"], g["disparity"], disparity, camera,
-                                cfg.max_obstacle_height_m, cfg.fit_tol_px, cfg.fit_tol_rel, cfg.tall_surface_reach_px)
+                                cfg.max_obstacle_height_m, cfg.fit_tol_px, cfg.fit_tol_rel, cfg.tall_surface_reach_px,
+                                cfg.compiled)
         g = {k: v[keep] for k, v in g.items()}
     return g
 
@@ -360,6 +375,7 @@ class Diagnostics:
 
     patches: int = 0  # grid patches
     tested: int = 0  # patches both hypotheses were tested on (textured, inside the right image)
+    on_tall: int = 0  # patches not tested: mostly on a surface taller than the spec (skip_tall_share)
     untestable: int = 0  # tested patches left out: the right camera cannot see their road
     nearer: int = 0  # obstacle points left out: nearer than the band's disparity range (not its own)
     points: int = 0  # obstacle points
@@ -370,6 +386,25 @@ class Diagnostics:
 
     def as_dict(self) -> dict[str, int]:
         return {f.name: int(getattr(self, f.name)) for f in fields(self)}
+
+
+def on_tall_patches(disparity: np.ndarray, grid: Grid, camera: CameraModel, cfg: FphtConfig,
+                    near_px: float = np.inf) -> np.ndarray:
+    """(Gi, Gj) bool: patches whose SGM pixels lie mostly (> cfg.skip_tall_share) on a surface taller
+    than the spec (visibility.tall_surface_mask; at ``near_px`` or more always). A car, a wall or a
+    tree is none of the spec's obstacles, and neither is it free road: testing such a patch
+    costs a third of the far band's time and can only give stixels the tall-surface test drops."""
+    if cfg.skip_tall_share is None:
+        return np.zeros(grid.shape, bool)
+    fy_over_fb = camera.fy / (camera.fx * camera.baseline_m)
+    if cfg.compiled:
+        share = kernels.tall_share(np.ascontiguousarray(disparity, np.float32), grid.v_s.astype(np.int64),
+                                   grid.u_s.astype(np.int64), grid.size, cfg.max_obstacle_height_m * fy_over_fb,
+                                   cfg.fit_tol_px, cfg.fit_tol_rel, near_px)
+    else:
+        share = tall_share(disparity, grid, fy_over_fb, cfg.max_obstacle_height_m, cfg.fit_tol_px,
+                           cfg.fit_tol_rel, near_px)
+    return share > cfg.skip_tall_share
 
 
 def detect_grid(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, camera: CameraModel,
@@ -383,15 +418,16 @@ def detect_grid(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, came
     if len(grid.v_s) == 0 or len(grid.u_s) == 0:
         return make_columns(0), Diagnostics()
     sums = _valid_sums(disparity, grid, cfg.compiled)
-    grid, stats = evaluate_patches(left, right, disparity, camera, cfg, sums)
+    near_px = np.inf if max_disparity is None else float(max_disparity)
+    skip = on_tall_patches(disparity, grid, camera, cfg, near_px)
+    grid, stats = evaluate_patches(left, right, disparity, camera, cfg, sums, skip)
     points = obstacle_points(stats, cfg)
     if cfg.min_sgm_valid_share > 0:
         # where SGM's left-right check fails the right camera mostly sees something else
         # (occlusion beside a nearer surface): two bad fits, no decision
         points &= sgm_valid_share(disparity, grid, sums=sums) >= cfg.min_sgm_valid_share
-    nearer, near_px = np.zeros(grid.shape, bool), np.inf
+    nearer = np.zeros(grid.shape, bool)
     if max_disparity is not None:
-        near_px = float(max_disparity)
         nearer = points & (stats.alpha_o > near_px)
         points &= ~nearer
     untestable = np.zeros(grid.shape, bool)
@@ -412,7 +448,7 @@ def detect_grid(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, came
         untestable = stats.valid & (hidden > cfg.max_hidden_share)
         points &= ~untestable
     cols = stixels_from_points(points, stats, grid, camera, cfg, disparity.shape, disparity)
-    diag = Diagnostics(patches=int(grid.shape[0] * grid.shape[1]), tested=int(stats.valid.sum()),
+    diag = Diagnostics(patches=int(grid.shape[0] * grid.shape[1]), tested=int(stats.valid.sum()), on_tall=int(skip.sum()),
                        untestable=int(untestable.sum()), nearer=int(nearer.sum()), points=int(points.sum()),
                        stixels=len(cols["u"]))
     return cols, diag

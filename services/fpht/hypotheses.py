@@ -388,7 +388,8 @@ def patch_statistics(left: np.ndarray, right: np.ndarray, grid: Grid, alpha0: np
                      min_texture_snr: float = 1.0, interpolation: str = "cubic",
                      phases: int = 8, model_sigma_px: float = 0.0, refine_above: float | None = None,
                      fine_step: float = 0.25, fine_half: int = 2, free_slants=None, presmooth_sigma: float = 0.0,
-                     prepared: "Prepared | None" = None, compiled: bool = True) -> PatchStats:
+                     prepared: "Prepared | None" = None, compiled: bool = True,
+                     skip: np.ndarray | None = None) -> PatchStats:
     """Both hypotheses and the GLRT statistic for every patch of ``grid``.
 
     Args:
@@ -416,11 +417,16 @@ def patch_statistics(left: np.ndarray, right: np.ndarray, grid: Grid, alpha0: np
             (then presmooth_sigma, phases, interpolation, sigma and sigma_min are its own).
         compiled: run the sweeps with the numba kernels (services.fpht.kernels), one patch at a
             time; False runs the vectorised numpy code. Both give the same values to float32 rounding.
+        skip: (Gi, Gj) bool, patches left untested (valid False, T 0); the compiled code does not
+            sweep them.
     """
     if left.shape != right.shape or left.ndim != 2:
         raise ValueError(f"left {left.shape} and right {right.shape} must be equal (h, w) images")
     if alpha0.shape != grid.shape:
         raise ValueError(f"alpha0 has shape {alpha0.shape}, the grid {grid.shape}")
+    skip = np.zeros(grid.shape, bool) if skip is None else np.asarray(skip, bool)
+    if skip.shape != grid.shape:
+        raise ValueError(f"skip has shape {skip.shape}, the grid {grid.shape}")
     if prepared is None:
         prepared = prepare(left, right, int(grid.v_s.min(initial=0)), presmooth_sigma=presmooth_sigma,
                            phases=phases, interpolation=interpolation, sigma=sigma, sigma_min=sigma_min)
@@ -436,7 +442,7 @@ def patch_statistics(left: np.ndarray, right: np.ndarray, grid: Grid, alpha0: np
         v_s, u_s = np.ascontiguousarray(grid.v_s, np.int64), np.ascontiguousarray(grid.u_s, np.int64)
         ssd_f, ssd_o, a_f, a_o, inside_all, energy = kernels.coarse_sweep(
             left, stack.images, stack.row0, v_s, u_s, P, np.ascontiguousarray(alpha0, np.float32), float(slant),
-            radius, radius_free, np.float32(min_texture_snr * sig2))
+            radius, radius_free, np.float32(min_texture_snr * sig2), np.ascontiguousarray(skip))
         ssd, alpha = {"f": ssd_f, "o": ssd_o}, {"f": a_f, "o": a_o}
     else:
         lp = left_patches(left, grid)
@@ -449,7 +455,7 @@ def patch_statistics(left: np.ndarray, right: np.ndarray, grid: Grid, alpha0: np
     grad2 = integral_sums(prepared.grad2_integral, grid, stack.row0) / float(P * P)
     sigma_r2 = 2.0 * sig2 + model_sigma_px ** 2 * grad2
     textured = energy / (P * P) >= min_texture_snr * sig2
-    valid = inside_all & textured
+    valid = inside_all & textured & ~skip
     t = (ssd["f"] - ssd["o"]) / sigma_r2
     sel = valid if refine_above is None else valid & (t > refine_above)
     ii, jj = np.nonzero(sel)

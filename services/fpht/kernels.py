@@ -12,7 +12,8 @@ float32 and sums with numpy's float32 reductions; here sums run in float64 on th
 
 A patch's work stays in cache (a few hundred samples) instead of the (Gi, P, Gj, P + 2K)
 mosaics of the numpy path, and nothing is gathered twice. Also here: the visibility share
-(visibility.hidden_share on the grid's rows only), the per-patch SGM sums and the clusters'
+(visibility.hidden_share on the grid's rows only), the share of tall-surface pixels per patch,
+the per-patch SGM sums, the stixels' fit to SGM and their tall-surface test, and the clusters'
 union-find, each giving the numpy code's values exactly.
 """
 
@@ -195,11 +196,12 @@ def _inside(u, alpha0, slant, K, P, w):
 
 
 @numba.njit(cache=True)
-def coarse_sweep(left, images, row0, v_s, u_s, P, alpha0, slant, K_o, K_f, texture_min):
+def coarse_sweep(left, images, row0, v_s, u_s, P, alpha0, slant, K_o, K_f, texture_min, skip):
     """Both hypotheses' 1 px sweeps on every patch of a grid, one patch after the other.
 
     Patches that cannot be tested (left variance per pixel below ``texture_min``, or a strip
-    leaving the right image) are not swept: their SSDs are 0 and their α the initial one.
+    leaving the right image) and those ``skip`` (Gi, Gj) bool names are not swept: their SSDs
+    are 0 and their α the initial one.
     Returns (Gi, Gj) arrays: ssd_f, ssd_o, alpha_f, alpha_o (float32), inside (bool), energy
     (float32, ‖L_c‖²).
     """
@@ -227,7 +229,7 @@ def coarse_sweep(left, images, row0, v_s, u_s, P, alpha0, slant, K_o, K_f, textu
             ins = _inside(u, a0, slant, K_f, P, w) and _inside(u, a0, 0.0, K_o, P, w)
             inside[i, j] = ins
             alpha_f[i, j], alpha_o[i, j] = a0, a0
-            if not ins or np.float32(e / np.float32(P * P)) < texture_min:
+            if skip[i, j] or not ins or np.float32(e / np.float32(P * P)) < texture_min:
                 continue
             norm_l = np.float32(math.sqrt(e))
             alpha_f[i, j], ssd_f[i, j] = _sweep_one(images, row0, v, u, lc, e, norm_l, a0, np.float64(slant), K_f,
@@ -347,6 +349,47 @@ def hidden_share(disparity, road_d, v_s, u_s, P, tol_px, tall_only, up_per_px, f
 
 
 @numba.njit(cache=True)
+def tall_share(disparity, v_s, u_s, P, up_per_px, fit_tol_px, fit_tol_rel, near_px=np.inf):
+    """Per patch, the share of its pixels in visibility.tall_surface_mask (the same float32 steps),
+    on the grid's rows only: (Gi, Gj) float64. up_per_px as in :func:`hidden_share`."""
+    h, w = disparity.shape
+    Gi, Gj = v_s.shape[0], u_s.shape[0]
+    out = np.zeros((Gi, Gj), np.float64)
+    if Gi == 0 or Gj == 0:
+        return out
+    r0 = v_s[0]
+    r1 = v_s[0]
+    for i in range(Gi):
+        r0 = min(r0, v_s[i])
+        r1 = max(r1, v_s[i] + P)
+    nn = np.zeros((r1 - r0 + 1, w + 1), np.int32)
+    k = np.float32(up_per_px)
+    tol_a, tol_r = np.float32(fit_tol_px), np.float32(fit_tol_rel)
+    for r in range(r0, r1):
+        c = 0
+        y = r - r0 + 1
+        for u in range(w):
+            d = disparity[r, u]
+            tall = False
+            if d > 0:
+                if d >= near_px:
+                    tall = True
+                else:
+                    up = int(np.rint(np.float32(k * d)))
+                    ra = min(max(r - up, 0), h - 1)
+                    tall = up > 0 and abs(np.float32(disparity[ra, u] - d)) <= np.float32(tol_a + np.float32(tol_r * d))
+            if tall:
+                c += 1
+            nn[y, u + 1] = nn[y - 1, u + 1] + c
+    for i in range(Gi):
+        a, b = v_s[i] - r0, v_s[i] - r0 + P
+        for j in range(Gj):
+            x0, x1 = u_s[j], min(u_s[j] + P, w)
+            out[i, j] = (nn[b, x1] - nn[a, x1] - nn[b, x0] + nn[a, x0]) / float(P * P)
+    return out
+
+
+@numba.njit(cache=True)
 def disparity_sums(disparity, v_s, u_s, P):
     """Per patch: the sum of its valid (> 0) disparities and their number, (Gi, Gj) float32 each,
     from integral images over the grid's rows like detector.initial_disparity's (float64 running
@@ -382,6 +425,114 @@ def disparity_sums(disparity, v_s, u_s, P):
             total[i, j] = np.float32(ii[b, x1] - ii[a, x1] - ii[b, x0] + ii[a, x0])
             count[i, j] = np.float32(nn[b, x1] - nn[a, x1] - nn[b, x0] + nn[a, x0])
     return total, count
+
+
+@numba.njit(cache=True)
+def fit_boxes(u, width, v_top, v_bot, disp, disparity, tol_px, tol_rel, min_share, drop_share):
+    """detector.fit_to_disparity per stixel (drop_share < 0: None): new (u, width, v_top, v_bot)
+    int64 arrays and the keep mask, the same float32 comparisons and integer shares."""
+    n = u.shape[0]
+    u2, w2, t2, b2 = u.astype(np.int64), width.astype(np.int64), v_top.astype(np.int64), v_bot.astype(np.int64)
+    keep = np.ones(n, np.bool_)
+    ta, tr = np.float32(tol_px), np.float32(tol_rel)
+    for i in range(n):
+        d = np.float32(disp[i])
+        tol = np.float32(ta + np.float32(tr * d))
+        r0, c0 = t2[i], u2[i]
+        rows, cols = b2[i] - r0 + 1, w2[i]
+        agree = np.zeros((max(rows, 0), max(cols, 0)), np.bool_)
+        total, valid = 0, 0
+        for r in range(rows):
+            for c in range(cols):
+                x = disparity[r0 + r, c0 + c]
+                if x > 0:
+                    valid += 1
+                if abs(np.float32(x - d)) <= tol:
+                    agree[r, c] = True
+                    total += 1
+        size = rows * cols
+        if total < max(min_share * size, 1.0):
+            if drop_share >= 0 and size > 0 and valid / size >= drop_share:
+                keep[i] = False
+            continue
+        first, last = -1, -1
+        for r in range(rows):  # rows where at least half the pixels agree
+            k = 0
+            for c in range(cols):
+                k += agree[r, c]
+            if 2 * k >= cols:
+                if first < 0:
+                    first = r
+                last = r
+        if first < 0:
+            for r in range(rows):
+                k = 0
+                for c in range(cols):
+                    k += agree[r, c]
+                if k > 0:
+                    if first < 0:
+                        first = r
+                    last = r
+        n_rows = last - first + 1
+        c_first, c_last = -1, -1
+        for c in range(cols):
+            k = 0
+            for r in range(first, last + 1):
+                k += agree[r, c]
+            if 2 * k >= n_rows:
+                if c_first < 0:
+                    c_first = c
+                c_last = c
+        if c_first < 0:
+            for c in range(cols):
+                k = 0
+                for r in range(rows):
+                    k += agree[r, c]
+                if k > 0:
+                    if c_first < 0:
+                        c_first = c
+                    c_last = c
+        t2[i], b2[i] = r0 + first, r0 + last
+        u2[i], w2[i] = c0 + c_first, c_last - c_first + 1
+    return u2, w2, t2, b2, keep
+
+
+@numba.njit(cache=True)
+def tall_boxes(u, width, v_bot, disp, disparity, rows_per_px, tol_px, tol_rel, reach_px):
+    """detector.on_tall_surface per stixel: (n,) bool. rows_per_px = fy · max_height_m / (fx·B)."""
+    n = u.shape[0]
+    h, w_img = disparity.shape
+    out = np.zeros(n, np.bool_)
+    ta, tr = np.float32(tol_px), np.float32(tol_rel)
+    for i in range(n):
+        d = np.float32(disp[i])
+        rows = rows_per_px * np.float64(d)
+        v0 = int(math.floor(v_bot[i] - 1.6 * rows))
+        v1 = int(math.ceil(v_bot[i] - 1.1 * rows))
+        if v0 < 0 or v1 <= v0:
+            continue
+        a = max(int(u[i]) - reach_px, 0)
+        b = min(int(u[i] + width[i]) + reach_px, w_img)
+        m = min(int(width[i]), b - a)
+        if m < 1:
+            continue
+        tol = np.float32(ta + np.float32(tr * d))
+        counts = np.zeros(b - a, np.int64)
+        for c in range(a, b):
+            k = 0
+            for r in range(v0, v1):
+                if abs(np.float32(disparity[r, c] - d)) <= tol:
+                    k += 1
+            counts[c - a] = k
+        s = 0
+        for c in range(m):
+            s += counts[c]
+        best = s
+        for c in range(m, b - a):
+            s += counts[c] - counts[c - m]
+            best = max(best, s)
+        out[i] = 2 * best >= m * (v1 - v0)  # some width-wide window agrees on half its pixels
+    return out
 
 
 @numba.njit(cache=True)
@@ -437,9 +588,14 @@ def warm_up() -> None:
     img = np.zeros((2 * P, 4 * P), np.float32)
     stack = np.zeros((8, 2 * P, 4 * P), np.float32)
     v_s, u_s = np.zeros(1, np.int64), np.full(1, P, np.int64)
-    coarse_sweep(img, stack, 0, v_s, u_s, P, np.zeros((1, 1), np.float32), 0.1, 1, 1, np.float32(1.0))
+    coarse_sweep(img, stack, 0, v_s, u_s, P, np.zeros((1, 1), np.float32), 0.1, 1, 1, np.float32(1.0),
+                 np.zeros((1, 1), np.bool_))
     fine_stage(img, stack, 0, v_s, u_s, P, np.zeros(1, np.float32), np.zeros(1, np.float32),
                np.zeros((1, 1), np.float32), 0.25, 1)
     hidden_share(img, np.zeros(2 * P, np.float32), v_s, u_s, P, 1.0, True, 1.0, 0.5, 0.02, np.inf)
+    tall_share(img, v_s, u_s, P, 1.0, 0.5, 0.02, np.inf)
     disparity_sums(img, v_s, u_s, P)
+    one = np.zeros(1, np.int64)
+    fit_boxes(one, one + 1, one, one, np.zeros(1, np.float32), img, 0.5, 0.02, 0.2, -1.0)
+    tall_boxes(one, one + 1, one, np.zeros(1, np.float32), img, 1.0, 0.5, 0.02, 8)
     cluster_labels(np.zeros((1, 1), np.bool_), np.zeros((1, 1), np.float32), 1.5, 0.1)

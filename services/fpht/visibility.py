@@ -29,9 +29,10 @@ hidden); that only matters for surfaces rising high above the road beside them.
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
-from services.fpht.hypotheses import Grid
+from services.fpht.hypotheses import Grid, integral_sums
 
 
 def tall_surface_mask(disparity: np.ndarray, fy_over_fb: float, max_height_m: float,
@@ -49,6 +50,14 @@ def tall_surface_mask(disparity: np.ndarray, fy_over_fb: float, max_height_m: fl
     rows = np.clip(np.arange(h)[:, None] - up, 0, h - 1)
     above = np.take_along_axis(d, rows, axis=0)
     return (d > 0) & (((up > 0) & (np.abs(above - d) <= tol_px + tol_rel * d)) | (d >= near_px))
+
+
+def tall_share(disparity: np.ndarray, grid: Grid, fy_over_fb: float, max_height_m: float, tol_px: float = 1.0,
+               tol_rel: float = 0.02, near_px: float = np.inf) -> np.ndarray:
+    """(Gi, Gj): share of every patch's pixels in :func:`tall_surface_mask`."""
+    tall = tall_surface_mask(disparity, fy_over_fb, max_height_m, tol_px, tol_rel, near_px)
+    top = int(grid.v_s.min(initial=0))
+    return integral_sums(cv2.integral(tall[top:].astype(np.uint8)), grid, top) / float(grid.size ** 2)
 
 
 def nearest_right(disparity: np.ndarray, occluder: np.ndarray | None = None) -> np.ndarray:

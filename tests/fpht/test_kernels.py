@@ -75,6 +75,46 @@ def test_visibility_and_sgm_sums_compiled_equal_numpy(box):
     assert np.array_equal(sgm_valid_share(disp, grid, compiled=True), sgm_valid_share(disp, grid, compiled=False))
 
 
+def test_tall_share_compiled_equal_numpy(box):
+    from services.fpht.visibility import tall_share
+
+    _, _, disp, cam, grid = box
+    fy_over_fb = cam.fy / (cam.fx * cam.baseline_m)
+    near = float(np.percentile(disp[disp > 0], 90))
+    for near_px in (np.inf, near):
+        ref = tall_share(disp, grid, fy_over_fb, 0.6, 0.5, 0.02, near_px)
+        got = kernels.tall_share(disp, grid.v_s.astype(np.int64), grid.u_s.astype(np.int64), grid.size,
+                                 0.6 * fy_over_fb, 0.5, 0.02, near_px)
+        assert np.allclose(got, ref, rtol=0, atol=1e-7)
+        assert (ref > 0.5).any() and (ref < 0.5).any()
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_stixel_fit_and_tall_test_compiled_equal_numpy(box, seed):
+    from services.fpht.detector import fit_to_disparity, on_tall_surface
+
+    _, _, disp, cam, _ = box
+    h, w = disp.shape
+    rng = np.random.default_rng(seed)
+    n = 300
+    u = rng.integers(0, w - 16, n)
+    width = rng.integers(1, 16, n)
+    v_top = rng.integers(h // 2, h - 20, n)
+    v_bot = v_top + rng.integers(0, 19, n)
+    # stixel disparities at SGM's own values (so some agree) and some off it
+    d = disp[v_bot, u + width // 2] + rng.choice([0.0, 0.3, 3.0], n).astype(np.float32)
+    for drop in (None, 0.5):
+        ref = fit_to_disparity(u, width, v_top, v_bot, d, disp, 0.5, 0.02, 0.2, drop, compiled=False)
+        got = fit_to_disparity(u, width, v_top, v_bot, d, disp, 0.5, 0.02, 0.2, drop, compiled=True)
+        for a, b in zip(got, ref):
+            assert np.array_equal(a, b)
+    assert (ref[1] != width).any() and (ref[0] != u).any()  # some stixels were fitted
+    for reach in (0, 8):
+        ref = on_tall_surface(u, width, v_bot, d, disp, cam, 0.6, 0.5, 0.02, reach, compiled=False)
+        got = on_tall_surface(u, width, v_bot, d, disp, cam, 0.6, 0.5, 0.02, reach, compiled=True)
+        assert np.array_equal(got, ref) and ref.any() and not ref.all()
+
+
 def test_detect_grid_compiled_equal_numpy(box):
     gl, gr, disp, cam, _ = box
     cfg = FphtConfig(gamma=16.0)

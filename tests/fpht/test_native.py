@@ -65,17 +65,22 @@ def test_a_cluster_of_weak_points_is_decided_by_its_sum():
 
 def test_the_far_band_leaves_nearer_surfaces_to_the_near_band():
     """The far band's SGM range ends near the road's disparity at its last row; the parked car
-    reaches into its rows nearer than that. Those points are counted and not the far band's."""
+    reaches into its rows nearer than that. Those points are counted and not the far band's.
+    By default the car's patches are not even tested: SGM's values at the range's end count as a
+    tall surface (FphtConfig.skip_tall_share)."""
     from services.common.geometry import road_disparity
 
-    r, cols, diag, _ = run("car")
-    assert diag["far"].nearer > 0
+    r, cols, diag, _ = run("car", skip_tall_share=None)
+    assert diag["far"].nearer > 0 and diag["far"].on_tall == 0
     bands = band_layout(r.camera, FphtConfig().split_m)
-    far = bands.owner(cols["v_bottom"])
     limit = float(road_disparity(np.array([bands.far.v1 - 1]), r.camera)[0])
-    assert (cols["disparity"][far] <= limit).all()
-    _, _, off, _ = run("car", far_range_limit=False)
+    assert (cols["disparity"][bands.owner(cols["v_bottom"])] <= limit).all()
+    _, _, off, _ = run("car", far_range_limit=False, skip_tall_share=None)
     assert off["far"].nearer == 0
+    _, cols, skipped, _ = run("car")
+    assert skipped["far"].on_tall > 0 and skipped["far"].tested < diag["far"].tested
+    assert skipped["far"].nearer < diag["far"].nearer
+    assert (cols["disparity"][bands.owner(cols["v_bottom"])] <= limit).all()
 
 
 def test_box_is_missed_at_half_resolution():

@@ -45,6 +45,9 @@ _TABLE = [
     Stream("camera.frame", "camera/frame", m.FrameInfo, CAMERA_RATE_HZ, "camera"),
     # ground truth of each frame, only while the camera's ground_truth option is on and the source has it
     Stream("camera.truth", "camera/truth", m.CameraTruth, None, "camera"),
+    # the camera frames stereo matches, each published as its matching starts: UON and FPHT work on
+    # exactly these (stereo paces the pipeline, services/stereo/node.py)
+    Stream("stereo.frame", "stereo/frame", m.StereoFrame, CAMERA_RATE_HZ, "stereo"),
     Stream("stereo.disparity", "stereo/disparity", m.Disparity, CAMERA_RATE_HZ, "stereo"),
     Stream("uon.heatmap", "uon/heatmap", m.HeatMap, CAMERA_RATE_HZ, "uon"),
     Stream("uon.stixels", "uon/stixels", m.StixelFrame, CAMERA_RATE_HZ, "uon"),

@@ -32,7 +32,7 @@ SECTIONS: dict[str, str] = {
 
 
 # flags handed to every section whose function takes a parameter of that name
-SECTION_OPTIONS = ("width", "height", "source", "window_s", "repeats", "rate_hz")
+SECTION_OPTIONS = ("width", "height", "source", "window_s", "repeats", "rate_hz", "sets")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -45,6 +45,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--repeats", type=int, default=None, help="repetitions (sections that take them)")
     parser.add_argument("--rate", dest="rate_hz", type=float, default=None,
                         help="camera frames per second (pipeline, gateway; default the camera's 10)")
+    parser.add_argument("--set", dest="sets", action="append", default=None, metavar="SERVICE.FIELD=JSON",
+                        help="a config override of the system the pipeline section starts (as `lostcargo up --set`)")
 
 
 def machine() -> dict:
@@ -68,6 +70,8 @@ def section_kwargs(fn, options: dict) -> dict:
     """The given options (None = not given) that ``fn`` takes as parameters."""
     params = inspect.signature(fn).parameters
     kw = {k: v for k, v in options.items() if v is not None and k in params}
+    if "sets" in kw:
+        kw["sets"] = tuple(kw["sets"])
     if "width" in kw and "height" in params and "height" not in kw:
         kw["height"] = kw["width"] // 2  # the rig's aspect ratio
     return kw

@@ -1,5 +1,8 @@
 """The fpht process: stereo frame + its disparity in, FPHT stixels (input pixels) out.
 
+The frames are those stereo matches (``stereo.frame``), so FPHT skips no frame of its own: stereo
+paces the pipeline (services/stereo/node.py).
+
 The two inputs arrive separately and are joined by (source, frame_id) in the services' one
 pairing helper; a frame whose partner does not come within ``PAIR_WAIT_S`` (or that is pushed
 out by newer frames) is given up with a FrameDropped record naming what was missing.
@@ -22,7 +25,7 @@ class FphtNode(Service):
     name = "fpht"
     config_model = FphtConfig
     # frames are held a little longer than a disparity takes to be computed
-    inputs = [Input("camera.stereo", depth=4), Input("stereo.disparity", depth=2)]
+    inputs = [Input("stereo.frame", depth=4), Input("stereo.disparity", depth=4)]
 
     def setup(self) -> None:
         self.join = FrameJoin(_PARTS, PAIR_WAIT_S, KEEP_FRAMES)
@@ -32,7 +35,7 @@ class FphtNode(Service):
         """Every FphtConfig is usable as validated; the next frame runs with it."""
 
     def handle(self, stream: str, msg) -> None:
-        part = "frame" if stream == "camera.stereo" else "disparity"
+        part = "frame" if stream == "stereo.frame" else "disparity"
         self._process(self.join.add(part, (msg.header.source, msg.header.frame_id), msg, self.clock()))
 
     def tick(self) -> None:

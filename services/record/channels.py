@@ -27,7 +27,9 @@ FILE_METADATA = "lostcargo"
 
 # liveliness tokens carry no payload and config travels as queries: neither can be recorded
 NOT_RECORDABLE = {"alive": "liveliness tokens carry no payload", "config": "config travels as zenoh queries"}
-OPTIONAL_STREAMS = ("status",)  # recorded only when asked for
+# recorded only when asked for: status, and stereo.frame (the camera frames stereo took, again: a
+# recording has them as camera.stereo, and replaying them feeds stereo, which republishes them)
+OPTIONAL_STREAMS = ("status", "stereo.frame")
 
 
 def recordable() -> list[str]:

@@ -31,11 +31,17 @@ def viewable() -> list[str]:
     return [s for s in ch.recordable() if fx.schema_of(s)]
 
 
+def default_views() -> list[str]:
+    """What is shown unless ``--streams`` names more (stereo's copy of the camera frames only on request)."""
+    return [s for s in viewable() if s not in ch.OPTIONAL_STREAMS]
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--host", default="127.0.0.1", help="address to serve on (default 127.0.0.1)")
     parser.add_argument("--port", type=int, default=DEFAULT_PORT, help=f"port (default {DEFAULT_PORT}; 0 = any free one)")
     parser.add_argument("--streams", default=None, metavar="A,B,...",
-                        help=f"streams to show (default {','.join(viewable())})")
+                        help=f"streams to show (default {','.join(default_views())}; also: "
+                             f"{','.join(s for s in viewable() if s not in default_views())})")
     parser.add_argument("--image-format", choices=fx.IMAGE_FORMATS, default="jpeg", help="image encoding (default jpeg)")
     add_bus_arguments(parser)
 
@@ -109,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
               file=sys.stderr)
         return 2
     try:
-        names = ch.parse_stream_list(args.streams, viewable(), viewable())
+        names = ch.parse_stream_list(args.streams, viewable(), default_views())
         opts = options_from_args(args)
     except ValueError as exc:
         print(f"lostcargo foxglove: {exc}", file=sys.stderr)

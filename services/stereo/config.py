@@ -61,6 +61,17 @@ class StereoConfig(BaseModel):
                     "(rounded up to a multiple of 16): 32 for the Lost and Found rig at 2048 px; the obstacles the far band "
                     "owns stand above its split row, nearer than that road")
 
+    # --- pacing (the node only; services/stereo/node.py) ----------------------------------------
+    max_in_flight: int | None = Field(
+        2, ge=1, le=64,
+        description="disparities published whose frame the fusion has not yet finished (fused or dropped); "
+                    "with this many in flight the node holds the newest camera frame instead of matching it, "
+                    "so the cores go to frames the fusion completes. None = match every frame it can")
+    in_flight_timeout_s: float = Field(
+        2.0, gt=0, le=60,
+        description="a frame the fusion has not answered within this no longer counts as in flight; with no "
+                    "answer from the fusion for this long the node matches every frame (no fusion running)")
+
     @model_validator(mode="after")
     def _check(self) -> "StereoConfig":
         if self.num_disparities % 16:

@@ -87,12 +87,9 @@ class UonConfig(BaseModel):
                                                  "are published without distance, ms")
     cache_frames: int = Field(8, ge=1, le=256, description="frames kept while waiting for the matching input")
     pace: Literal["stereo", "camera"] = Field(
-        "stereo", description="stereo: heat maps for the frames stereo matched (a camera frame waits for its "
-                              "disparity), so that under overload UON and stereo skip the same frames and the "
-                              "fusion gets whole frames; camera: the newest camera frame whenever UON is free")
-    stereo_silent_s: float = Field(1.0, gt=0.0, le=60.0,
-                                   description="pace stereo: without a disparity for this long, UON paces "
-                                               "itself on the camera until disparities come again, s")
+        "stereo", description="stereo: the frames stereo matches (stereo.frame), so that under overload UON, "
+                              "stereo and FPHT skip the same frames and the fusion gets whole frames; camera: "
+                              "the newest camera frame whenever UON is free. Read when the process starts")
 
     def resolved_model_path(self) -> pathlib.Path:
         return resolve_model_path(self.model_path)

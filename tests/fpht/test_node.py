@@ -26,7 +26,7 @@ def test_stixels_are_published_in_input_pixels_for_the_matching_frame():
     node = FphtNode(session, config=CFG)
     node.setup()
     frame, dmsg = _pair(3)
-    node.handle("camera.stereo", frame)
+    node.handle("stereo.frame", frame)
     node.handle("stereo.disparity", dmsg)
     (out,) = session.of("fpht/stixels", m.StixelFrame)
     assert out.header.frame_id == 3 and out.producer == "fpht" and len(out) > 0
@@ -44,7 +44,7 @@ def test_pixels_are_scaled_back_when_processing_is_smaller():
     big = m.StereoFrame(header=frame.header, camera=frame.camera.scaled(2048),
                         left=np.repeat(np.repeat(frame.left, 2, 0), 2, 1),
                         right=np.repeat(np.repeat(frame.right, 2, 0), 2, 1))
-    node.handle("camera.stereo", big)
+    node.handle("stereo.frame", big)
     node.handle("stereo.disparity", dmsg)
     (out,) = session.of("fpht/stixels", m.StixelFrame)
     direct = detect(frame.left, frame.right, dmsg.disparity, dmsg.camera, FphtConfig())
@@ -60,7 +60,7 @@ def test_a_part_without_its_partner_is_dropped_with_a_reason_after_the_wait():
     node.setup()
     frame, _ = _pair(9)
     _, late = _pair(2)
-    node.handle("camera.stereo", frame)
+    node.handle("stereo.frame", frame)
     node.handle("stereo.disparity", late)  # frame 2 was never seen
     node.tick()
     assert session.of("dropped/fpht", m.FrameDropped) == []  # both still wait for their partner
@@ -79,7 +79,7 @@ def test_a_disparity_that_overtakes_its_frame_waits_for_it():
     frame, dmsg = _pair(5)
     node.handle("stereo.disparity", dmsg)
     assert session.of("fpht/stixels", m.StixelFrame) == []
-    node.handle("camera.stereo", frame)
+    node.handle("stereo.frame", frame)
     assert [f.header.frame_id for f in session.of("fpht/stixels", m.StixelFrame)] == [5]
 
 
@@ -89,7 +89,7 @@ def test_empty_input_still_produces_an_empty_frame():
     node.setup()
     frame, dmsg = _pair(6, "flat")
     blank = np.full_like(frame.left, 80)
-    node.handle("camera.stereo", m.StereoFrame(header=frame.header, camera=frame.camera, left=blank, right=blank))
+    node.handle("stereo.frame", m.StereoFrame(header=frame.header, camera=frame.camera, left=blank, right=blank))
     node.handle("stereo.disparity", dmsg)
     (out,) = session.of("fpht/stixels", m.StixelFrame)
     assert len(out) == 0 and out.header.frame_id == 6

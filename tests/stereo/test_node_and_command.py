@@ -28,6 +28,56 @@ def test_node_publishes_disparity_keyed_by_frame_id_at_processing_resolution():
     assert out.disparity.dtype == np.float32 and out.disparity.min() >= 0
 
 
+def test_node_holds_the_newest_frame_while_the_fusion_has_max_in_flight_unfinished():
+    r = scenes.scene("flat")
+    session = RecordingSession()
+    node = StereoNode(session, config=StereoConfig(processing_width=256, max_in_flight=1, in_flight_timeout_s=2.0))
+    now = [100.0]
+    node.clock = lambda: now[0]
+    node.setup()
+
+    def camera(i):
+        node.handle("camera.stereo", m.StereoFrame(header=m.Header("synth", i, i), camera=r.camera, left=r.left,
+                                                   right=r.right))
+
+    def fused(i):
+        node.handle("fusion.stixels", m.StixelFrame.from_columns(m.Header("synth", i, i), "fusion", 8, {}))
+
+    def matched():
+        return [d.header.frame_id for d in session.of("stereo/disparity", m.Disparity)]
+
+    camera(1)
+    camera(2)  # no fusion has answered yet: no gate
+    assert matched() == [1, 2]
+    fused(1)
+    fused(2)
+    camera(3)
+    camera(4)  # frame 3 in flight: 4 waits
+    camera(5)  # and 5 replaces it, which is given up with the reason
+    assert matched() == [1, 2, 3]
+    (drop,) = session.of("dropped/stereo", m.FrameDropped)
+    assert drop.header.frame_id == 4 and "in flight downstream" in drop.reason
+    node.handle("dropped", m.FrameDropped(header=m.Header("synth", 3, 3), stage="fusion", reason="nothing"))
+    assert matched() == [1, 2, 3, 5]  # the fusion's drop finished frame 3: the held frame goes
+    camera(6)
+    now[0] += 2.5  # the fusion fell silent: frame 5 stops counting and the gate opens
+    node.tick()
+    camera(7)
+    assert matched() == [1, 2, 3, 5, 6, 7]
+    assert node.status_extra() == {"in_flight": 2, "held_back": 1, "unanswered": 1}
+
+
+def test_node_without_a_gate_matches_every_frame():
+    r = scenes.scene("flat")
+    session = RecordingSession()
+    node = StereoNode(session, config=StereoConfig(processing_width=256, max_in_flight=None))
+    node.setup()
+    for i in range(3):
+        node.handle("camera.stereo", m.StereoFrame(header=m.Header("synth", i, i), camera=r.camera, left=r.left,
+                                                   right=r.right))
+    assert len(session.of("stereo/disparity", m.Disparity)) == 3
+
+
 def test_node_rebuilds_its_matcher_on_config():
     node = StereoNode(RecordingSession(), config=StereoConfig())
     node.setup()

@@ -92,7 +92,7 @@ def test_hot_swap_validates_first(node, random_model, tmp_path):
     old = node.step.model
     bad = tmp_path / "broken.onnx"
     bad.write_bytes(b"\x00garbage")
-    ack = node.apply_update(m.ConfigUpdate("uon", 1, UonConfig(model_path=str(bad)).model_dump()))
+    ack = node.apply_update(m.ConfigUpdate("uon", 1, {**node.config.model_dump(), "model_path": str(bad)}))
     assert not ack.accepted and "broken.onnx" in ack.error
     assert node.step.model is old and node.config.model_path != str(bad)
     ack = node.apply_update(m.ConfigUpdate("uon", 2, {**node.config.model_dump(), "model_path": str(random_model)}))
@@ -110,43 +110,31 @@ def test_missing_model_fails_setup_naming_the_file(tmp_path):
 @pytest.fixture
 def paced(oracle_model):
     n = UonNode(RecordingSession(), config=UonConfig(model_path=str(oracle_model), input_width=128, view="full",
-                                                     stixel_width=4, intra_op_threads=1, stereo_silent_s=1.0))
+                                                     stixel_width=4, intra_op_threads=1, disparity_wait_ms=30))
     n.clock = FakeClock()
     n.setup()
     return n
 
 
 def test_paced_on_stereo_uon_works_on_the_frames_stereo_matched(paced):
-    for fid in (1, 2, 3):
-        frame = camera_frame(fid)
-        frame.header.source = f"image{fid}"  # a Lost and Found source names each frame's image
-        paced.handle("camera.stereo", frame)
-    assert paced.session.of("uon/heatmap", m.HeatMap) == []  # waiting for their disparities
+    assert [i.stream for i in paced.inputs] == ["stereo.frame", "stereo.disparity"]
+    frame = camera_frame(3)
+    frame.header.source = "image3"  # a Lost and Found source names each frame's image
+    paced.handle("stereo.frame", frame)  # the heat map at once, while SGM runs
+    assert [h.header.frame_id for h in paced.session.of("uon/heatmap", m.HeatMap)] == [3]
     disp = disparity_frame(3)
     disp.header.source = "image3"
     paced.handle("stereo.disparity", disp)
-    assert [h.header.frame_id for h in paced.session.of("uon/heatmap", m.HeatMap)] == [3]
     (st,) = paced.session.of("uon/stixels", m.StixelFrame)
     assert st.header.frame_id == 3 and not st.degraded and len(st) > 0 and (st.distance_m > 0).all()
-    drops = paced.session.of("dropped/uon", m.FrameDropped)
-    assert [(d.header.frame_id, d.reason) for d in drops] == [
-        (1, "skipped: stereo skipped this frame (uon paces on stereo)"),
-        (2, "skipped: stereo skipped this frame (uon paces on stereo)")]
-    assert paced.status_extra()["stereo_skipped"] == 2
+    assert paced.session.of("dropped/uon", m.FrameDropped) == []
 
 
-def test_paced_on_stereo_goes_on_alone_when_stereo_is_silent(paced):
-    paced.handle("camera.stereo", camera_frame(7))
-    paced.handle("camera.stereo", camera_frame(8))
-    paced.clock.now += 0.5
-    paced.tick()
-    assert paced.session.of("uon/heatmap", m.HeatMap) == []  # stereo may still answer
-    paced.clock.now += 0.6
-    paced.tick()  # 1.1 s without a disparity: the newest frame goes on, the older one is given up
-    assert [h.header.frame_id for h in paced.session.of("uon/heatmap", m.HeatMap)] == [8]
-    assert [d.header.frame_id for d in paced.session.of("dropped/uon", m.FrameDropped)] == [7]
-    paced.handle("camera.stereo", camera_frame(9))  # still silent: at once, as paced on the camera
-    assert [h.header.frame_id for h in paced.session.of("uon/heatmap", m.HeatMap)] == [8, 9]
+def test_the_pace_is_chosen_at_start(paced, node):
+    assert [i.stream for i in node.inputs] == ["camera.stereo", "stereo.disparity"]
+    ack = paced.apply_update(m.ConfigUpdate("uon", 1, {**paced.config.model_dump(), "pace": "camera"}))
+    assert not ack.accepted and "next start" in ack.error
+    assert paced.config.pace == "stereo"
 
 
 def test_paced_on_the_camera_the_newest_queued_frame_wins(node):

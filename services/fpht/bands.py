@@ -70,7 +70,9 @@ def detect_bands(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, cam
     n0 = int(np.floor(bands.near.v0 * s))
     pl = resize_to(gl, camera.width, camera.height)[n0:].astype(np.float32)
     pr = resize_to(gr, camera.width, camera.height)[n0:].astype(np.float32)
-    near_cols, near_diag = detect_grid(pl, pr, disparity[n0:], crop_camera(camera, n0, camera.height), band_cfg)
+    # one stixel width in input pixels for both bands: the near band's grid is s times coarser
+    near_cfg = band_cfg.model_copy(update={"stixel_width_px": max(int(round(cfg.stixel_width_px * s)), 1)})
+    near_cols, near_diag = detect_grid(pl, pr, disparity[n0:], crop_camera(camera, n0, camera.height), near_cfg)
     near_cols = scale_columns(_shift_rows(near_cols, n0), 1.0 / s)
     near_cols = select(near_cols, ~bands.owner(near_cols["v_bottom"]))
     if cfg.drop_tall_surfaces:

@@ -140,7 +140,14 @@ class FphtConfig(BaseModel):
                                          "its patch centre")
     columns_from_points: bool = Field(False, description="a stixel spans only the columns its point cells "
                                                          "cover (not the whole stixel_width band)")
-    stixel_width_px: int = Field(8, ge=1, le=128, description="column band of one stixel, px")
+    # In two bands 8 input px (was 8 px of each band's grid: 16 input px in the near band). On the
+    # style-B validation frames FPHT 50.0 % at 1.25 FP per frame -> 54.5 % at 1.08 and Fusion-Prob
+    # 50.0 -> 54.5 % (22 instances); data/tune2048: FPHT 53.4 % at 1.15 -> 51.7 % at 1.25, Fusion-Prob
+    # 53.4 % both (services.fusion.tune --fpht stixel_width_px=…, services/fpht/MODEL.md §8)
+    stixel_width_px: int = Field(8, ge=1, le=128,
+                                 description="column band of one stixel: input px where the far band applies "
+                                             "(both bands' stixels are this wide in the input), else px of the "
+                                             "disparity's grid")
     min_disparity_px: float = Field(1.0, ge=0, le=512, description="obstacle points nearer the horizon are ignored")
 
     @model_validator(mode="after")

@@ -34,8 +34,8 @@ def fpht_step(frame: m.StereoFrame, disp: m.Disparity, cfg: FphtConfig) -> m.Sti
     cols, _ = fpht_columns(frame, disp, cfg)
     if frame.ego_mask is not None:  # the own vehicle is never an obstacle (services.common.ego)
         cols = select(cols, ~on_ego(cols, frame.ego_mask, frame.camera.width, frame.camera.height))
-    # the nominal stixel width in input pixels is the near band's (the far band's are narrower)
-    sx = frame.camera.width / disp.camera.width
+    # in two bands the stixel width is in input pixels (services.fpht.bands); on one grid in its pixels
+    sx = 1.0 if disp.far_disparity is not None else frame.camera.width / disp.camera.width
     stixel_width = max(int(round(cfg.stixel_width_px * sx)), 1)
     return m.StixelFrame.from_columns(frame.header, "fpht", stixel_width, cols,
                                       method="fpht", compute_ms=(time.perf_counter() - t0) * 1e3)

@@ -31,6 +31,8 @@ SPECS = {
     "shadow": lambda: simple_scene(shadows=[SHADOW]),
     "crest": lambda: simple_scene(profile="crest"),
     "flat": lambda: simple_scene(),
+    # a 20 cm box at 10 m: in the near band (the bands split at 18 m)
+    "box_near": lambda: simple_scene(obstacles=[dict(BOX5, distance_m=10.0, height_m=0.2)]),
 }
 
 
@@ -83,6 +85,8 @@ NATIVE_SPECS = {
     # a parked car at 15 m in the window's right half: it hides a strip of road left of it
     "car": lambda: simple_scene(props=[dict(kind="car", distance_m=15.0, lateral_m=1.2)]),
     "flat": lambda: simple_scene(),
+    # a 20 cm box at 10 m: in the near band (the bands split at 18 m)
+    "box_near": lambda: simple_scene(obstacles=[dict(BOX5, distance_m=10.0, height_m=0.2)]),
 }
 
 

@@ -130,9 +130,20 @@ def test_nothing_beside_a_parked_car_is_an_obstacle():
     assert run("car")[3].n_fp == 0
 
 
+def test_near_band_stixels_are_as_wide_in_the_input_as_the_far_bands():
+    r, cols, _, m = run("box_near")
+    (obj,) = r.objects
+    assert m.detected == {obj["instance_id"]}
+    bands = band_layout(r.camera, FphtConfig().split_m)
+    near = ~bands.owner(cols["v_bottom"])
+    assert (m.tp & near).any()  # found by the near band, at half resolution
+    assert (cols["width"][near] == FphtConfig().stixel_width_px).all()  # 8 input px, not 8 of its grid
+
+
 def test_step_publishes_input_pixels_and_the_nominal_width():
     frame, disp = scenes.native_messages("box5")
     out = fpht_step(frame, disp, FphtConfig())
-    assert out.stixel_width == 16  # 8 px at the half-resolution grid
+    assert out.stixel_width == 8  # in two bands the width is in input pixels, in both bands
+    assert (out.width <= 8).all() and len(out) > 0
     assert (out.u >= 0).all() and (out.u + out.width <= frame.camera.width).all()
     assert (out.v_bottom < frame.camera.height).all()

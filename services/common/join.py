@@ -7,7 +7,8 @@ disparities, fpht its stereo frames with their disparities. Frames are keyed by 
 A frame opens when its first message arrives (usually the camera header) and closes when every
 expected part is there or ``deadline_s`` after it opened, whichever is first; when more than
 ``max_pending`` frames are open the oldest is closed early. Each opened frame is closed exactly
-once, so every camera frame leads to one outcome downstream (a fused frame or a drop record).
+once, so every camera frame leads to one outcome downstream (a fused frame or a drop record), or
+is discarded because an earlier stage already gave it one (:meth:`FrameJoin.discard`).
 
 Example:
     >>> j = FrameJoin(("a", "b"), deadline_s=0.1)
@@ -88,6 +89,22 @@ class FrameJoin:
                 break
             out.append(self._close(fid, "deadline"))
         return out
+
+    def discard(self, frame_id: Any, unless: tuple[str, ...] = ()) -> bool:
+        """Forget ``frame_id`` without an outcome, because another stage has already accounted for
+        it (e.g. stereo skipped it, with a drop record): it is not closed, and parts arriving for
+        it later are ignored like late ones. A frame that already holds one of the parts named in
+        ``unless`` stays open. Returns whether it was discarded."""
+        if frame_id in self._open:
+            if any(p in self._open[frame_id][1] for p in unless):
+                return False
+            del self._open[frame_id]
+        elif frame_id in self._closed_ids:
+            return False
+        self._closed_ids[frame_id] = None
+        while len(self._closed_ids) > 4 * self.max_pending:
+            self._closed_ids.popitem(last=False)
+        return True
 
     def flush(self) -> list[ClosedFrame]:
         """Close everything still open (at shutdown)."""

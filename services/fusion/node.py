@@ -4,7 +4,10 @@ corridor configured, the stixels above ``p_thresh`` off it go to ``fusion.off_co
 
 Camera frames open a frame too, so every camera frame ends as one fused frame (degraded, with the
 missing inputs named, when some did not arrive before the deadline) or one drop record. The node
-learns of them from ``camera.frame`` (header and rig, a few hundred bytes), never the pixels.
+learns of them from ``camera.frame`` (header and rig, a few hundred bytes), never the pixels. A
+frame stereo skips (its drop record says so and why) is forgotten at once unless a detector's part
+of it has already come: it neither waits for the deadline nor pushes frames in flight out of the
+join when the camera is far faster than the pipeline.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from services.fusion.frame import CAMERA_PART, PARTS, STREAM_TO_PART, NothingToF
 from services.common.join import ClosedFrame, FrameJoin
 
 CAMERA_STREAM = "camera.frame"  # that a frame exists; the fusion never reads pixels
+DETECTOR_PARTS = ("heatmap", "uon", "fpht")  # a frame holding one of these is fused, whatever stereo did
 # queues deep enough that a short stall does not lose a frame's part (a loss is counted as skipped)
 _DEPTH = 8
 
@@ -26,11 +30,12 @@ _DEPTH = 8
 class FusionNode(Service):
     name = "fusion"
     config_model = FusionConfig
-    inputs = [Input(CAMERA_STREAM, depth=_DEPTH)] + [Input(s, depth=_DEPTH) for s in PARTS.values()]
+    inputs = [Input(CAMERA_STREAM, depth=_DEPTH)] + [Input(s, depth=_DEPTH) for s in PARTS.values()] + \
+        [Input("dropped", depth=_DEPTH, parts={"stage": "stereo"})]
 
     def setup(self) -> None:
         self.join = self._make_join(self.config)
-        self.outcomes = {"complete": 0, "degraded": 0, "dropped": 0}
+        self.outcomes = {"complete": 0, "degraded": 0, "dropped": 0, "skipped_by_stereo": 0}
 
     @staticmethod
     def _make_join(cfg: FusionConfig) -> FrameJoin:
@@ -42,8 +47,11 @@ class FusionNode(Service):
         self.join.max_pending = new.max_pending_frames
 
     def handle(self, stream: str, msg: Any) -> None:
-        part = CAMERA_PART if stream == CAMERA_STREAM else STREAM_TO_PART[stream]
         frame_key = (msg.header.source, msg.header.frame_id)
+        if stream == "dropped":  # stereo has given this frame its outcome
+            self.outcomes["skipped_by_stereo"] += self.join.discard(frame_key, unless=DETECTOR_PARTS)
+            return
+        part = CAMERA_PART if stream == CAMERA_STREAM else STREAM_TO_PART[stream]
         for closed in self.join.add(part, frame_key, msg, self.clock()):
             self._emit(closed)
 

@@ -33,7 +33,10 @@ class UonNode(Service):
 
     @property
     def inputs(self) -> list[Input]:  # type: ignore[override]  # chosen by the pace at start
-        return [Input(FRAME_STREAMS[self.config.pace]), Input("stereo.disparity", depth=4)]
+        # stereo bounds the frames in flight, so its frames queue (none is skipped here); the
+        # camera's are newest-wins
+        depth = 4 if self.config.pace == "stereo" else 1
+        return [Input(FRAME_STREAMS[self.config.pace], depth=depth), Input("stereo.disparity", depth=4)]
 
     def setup(self) -> None:
         self.frames = FRAME_STREAMS[self.config.pace]
@@ -56,7 +59,7 @@ class UonNode(Service):
     def handle(self, stream: str, msg) -> None:
         key = (msg.header.source, msg.header.frame_id)
         if stream == self.frames:
-            if self.queued(stream):
+            if self.config.pace == "camera" and self.queued(stream):
                 self.drop(msg.header, f"skipped: a newer message arrived on {stream}")
                 return
             heat = self.step.heatmap(msg)

@@ -125,6 +125,18 @@ class TestJoin:
         assert j.expire(now=0.09) == []
         assert [c.frame_id for c in j.expire(now=0.1)] == [1]
 
+    def test_a_discarded_frame_has_no_outcome_and_ignores_its_late_parts(self):
+        j = FrameJoin(("a", "b"), deadline_s=0.1, optional=("camera",))
+        j.add("camera", 1, "c", now=0.0)
+        j.add("camera", 2, "c", now=0.0)
+        j.add("a", 2, "x", now=0.0)
+        assert j.discard(1, unless=("a", "b")) and len(j) == 1
+        assert not j.discard(2, unless=("a", "b"))  # a detector's part has come: it stays
+        assert j.discard(3)  # not open yet: its parts are ignored when they come
+        assert j.add("a", 3, "x", now=0.01) == [] and j.add("b", 1, "y", now=0.01) == []
+        assert [c.frame_id for c in j.expire(now=1.0)] == [2] and j.late == 2
+        assert not j.discard(2)  # closed already: nothing to forget
+
     def test_unknown_part_is_refused(self):
         with pytest.raises(ValueError, match="unknown part"):
             FrameJoin(("a",), 0.1).add("z", 1, None, now=0.0)

@@ -41,7 +41,27 @@ def test_every_camera_frame_yields_one_fused_frame_or_one_drop():
     assert len(fused[1]) == 1 and fused[1].channels.tolist() == [m.CHANNEL_UON]
     assert [(d.header.frame_id, d.stage) for d in dropped] == [(3, "fusion")]
     assert "no detector output" in dropped[0].reason
-    assert node.status_extra()["frames"] == {"complete": 1, "degraded": 1, "dropped": 1}
+    assert node.status_extra()["frames"] == {"complete": 1, "degraded": 1, "dropped": 1, "skipped_by_stereo": 0}
+
+
+def test_a_frame_stereo_skipped_is_forgotten_at_once():
+    session = RecordingSession()
+    node = FusionNode(session, config=FusionConfig(deadline_ms=50.0, max_pending_frames=2))
+    now = [100.0]
+    node.clock = lambda: now[0]
+    node.setup()
+    node.handle("camera.frame", camera_frame(1))
+    for fid in (2, 3, 4, 5):  # a fast camera: stereo skips these, and says so
+        node.handle("camera.frame", camera_frame(fid))
+        node.handle("dropped", m.FrameDropped(header=m.Header("t", fid, 123), stage="stereo", reason="skipped"))
+    for part, msg in messages(1).items():
+        node.handle(STREAM[part], msg)  # frame 1 was not pushed out by the four skipped ones
+    (fused,) = session.of("fusion/stixels", m.StixelFrame)
+    assert fused.header.frame_id == 1 and not fused.degraded
+    now[0] += 1.0
+    node.tick()
+    assert session.of("dropped/fusion", m.FrameDropped) == []  # stereo's records account for 2-5
+    assert node.status_extra()["frames"]["skipped_by_stereo"] == 4
 
 
 def test_config_change_moves_the_deadline():

@@ -187,6 +187,30 @@ def test_config_patch_is_acknowledged_and_changes_the_next_outputs(system):
     assert up.patch("/config/fusion", {"p_thresh": 0.5}).status_code == 200
 
 
+def test_under_overload_frames_are_skipped_once_at_stereo_and_fused_frames_are_whole(system):
+    """With the camera far faster than two cores can match, stereo skips frames at its input (with
+    the reason) and hands the ones it takes to UON and FPHT: these skip none of their own, and the
+    fused frames have every input."""
+    up, tap, _ = system
+    assert up.patch("/config/camera", {"rate_hz": 100.0}).status_code == 200
+    try:
+        t0 = time.monotonic() + 1.0
+        wait_for(lambda: len(tap.fused_after(t0)) >= 12, timeout=90, interval=0.2, what="fused frames at 100 Hz")
+        t1 = time.monotonic()
+        window = [f for f in tap.fused_after(t0)]
+        with tap.lock:
+            sent = [fid for fid, at in tap.camera.items() if t0 <= at < t1]
+            drops = [(stage, reason) for fid in sent for stage, reason in tap.dropped.get(fid, [])]
+    finally:
+        assert up.patch("/config/camera", {"rate_hz": 2.0}).status_code == 200
+    stereo_skips = [r for stage, r in drops if stage == "stereo"]
+    assert len(sent) > len(window) and stereo_skips, (len(sent), len(window), drops[:5])
+    assert all("in flight downstream" in r or "newer message arrived on camera.stereo" in r for r in stereo_skips)
+    assert not [d for d in drops if d[0] in ("uon", "fpht")], drops
+    complete = [f for f in window if not f.degraded]
+    assert len(complete) >= 0.9 * len(window), [f.missing for f in window if f.degraded]
+
+
 def test_garbage_on_every_input_key(system):
     up, tap, _ = system
     before = _restarts(up)

@@ -140,6 +140,7 @@ class Service:
         self._latency_ms: collections.deque[float] = collections.deque(maxlen=_LATENCY_WINDOW)
         self._handled_at: collections.deque[float] = collections.deque(maxlen=_LATENCY_WINDOW)
         self._inbox = _Inbox(list(self.inputs))
+        self.payload = b""  # while handle() runs: the encoded message it handles (publish_encoded)
         self._stop = threading.Event()
         self._lock = threading.RLock()  # guards config swaps against handle()
         self._publishers: dict[str, zenoh.Publisher] = {}
@@ -188,6 +189,15 @@ class Service:
             self.frames_out += 1
             if not self.inputs:  # a source's fps is its output rate
                 self._handled_at.append(time.monotonic())
+
+    def publish_encoded(self, stream: str, payload: bytes, received_on: str, **parts: str) -> None:
+        """Hand on a payload as it was received on ``received_on`` (see ``self.payload``) on
+        ``stream``, which carries the same message type: no decode-encode round trip, the very bytes
+        (stereo hands its camera frames to UON and FPHT so). Counted like ``counted=False``."""
+        if streams.stream(stream).message is not streams.stream(received_on).message:
+            raise ValueError(f"{stream} does not carry the messages of {received_on}")
+        self._publisher(stream, **parts).put(payload)
+        self._bytes_out[stream] += len(payload)
 
     def has_subscribers(self, stream: str, **parts: str) -> bool:
         """Whether anything on the bus subscribes to ``stream`` now (zenoh's matching status), so a
@@ -277,6 +287,7 @@ class Service:
         t0 = time.perf_counter()
         try:
             with self._lock:
+                self.payload = payload
                 self.handle(stream, msg)
         except Exception as exc:  # noqa: BLE001 - a bad frame must never take the process down
             self.count_error(f"handler.{type(exc).__name__}", f"{stream}: {exc}")

@@ -32,6 +32,7 @@ class StereoNode(Service):
         self.step = StereoStep(self.config)
         self.in_flight: collections.OrderedDict = collections.OrderedDict()  # frame key -> published at
         self.held: m.StereoFrame | None = None
+        self.held_payload = b""  # the held frame as received: handed on unchanged
         self.last_answer = float("-inf")  # when the fusion last finished one of this node's frames
         self.held_back = 0  # camera frames given up while the pipeline was full
         self.unanswered = 0  # frames the fusion did not finish within in_flight_timeout_s
@@ -45,7 +46,7 @@ class StereoNode(Service):
                 self.held_back += 1
                 self.drop(self.held.header, f"skipped: a newer frame came while {len(self.in_flight)} frames "
                                             "were in flight downstream")
-            self.held = msg
+            self.held, self.held_payload = msg, self.payload
         elif self.in_flight.pop((msg.header.source, msg.header.frame_id), None) is not None:
             self.last_answer = self.clock()
         self._match_if_free()
@@ -66,8 +67,8 @@ class StereoNode(Service):
     def _match_if_free(self) -> None:
         if self.held is None or self._pipeline_full():
             return
-        frame, self.held = self.held, None
-        self.publish("stereo.frame", frame, counted=False)
+        frame, payload, self.held = self.held, self.held_payload, None
+        self.publish_encoded("stereo.frame", payload, received_on="camera.stereo")
         self.publish("stereo.disparity", self.step(frame))
         self.in_flight[(frame.header.source, frame.header.frame_id)] = self.clock()
 

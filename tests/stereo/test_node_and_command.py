@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from proto import messages as m
+from proto.schema import decode, encode
 from services.cli import main as cli_main
 from services.stereo.config import StereoConfig
 from services.stereo.encoding import decode_laf
@@ -36,9 +37,11 @@ def test_node_holds_the_newest_frame_while_the_fusion_has_max_in_flight_unfinish
     node.clock = lambda: now[0]
     node.setup()
 
-    def camera(i):
-        node.handle("camera.stereo", m.StereoFrame(header=m.Header("synth", i, i), camera=r.camera, left=r.left,
-                                                   right=r.right))
+    sent = {}
+
+    def camera(i):  # through the node's dispatch, as the bus delivers it
+        sent[i] = encode(m.StereoFrame(header=m.Header("synth", i, i), camera=r.camera, left=r.left, right=r.right))
+        node._dispatch("camera.stereo", sent[i], "k")
 
     def fused(i):
         node.handle("fusion.stixels", m.StixelFrame.from_columns(m.Header("synth", i, i), "fusion", 8, {}))
@@ -65,6 +68,10 @@ def test_node_holds_the_newest_frame_while_the_fusion_has_max_in_flight_unfinish
     camera(7)
     assert matched() == [1, 2, 3, 5, 6, 7]
     assert node.status_extra() == {"in_flight": 2, "held_back": 1, "unanswered": 1}
+    # each frame it matched handed on to UON and FPHT first, the very bytes it received
+    handed = [(k, p) for k, p in session.sent if k.endswith("stereo/frame")]
+    assert [decode(p, m.StereoFrame).header.frame_id for _, p in handed] == [1, 2, 3, 5, 6, 7]
+    assert all(p == sent[decode(p, m.StereoFrame).header.frame_id] for _, p in handed)
 
 
 def test_node_without_a_gate_matches_every_frame():

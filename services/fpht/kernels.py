@@ -297,6 +297,26 @@ def fine_stage(left, images, row0, v_s, u_s, P, alpha_o, alpha_f, slants, step, 
     return out_ao, out_so, out_af, out_sf
 
 
+@numba.njit(cache=True, inline="always")
+def _grid_rows(v_s, P):
+    """(first, one past the last) image row the grid's patches cover."""
+    r0, r1 = v_s[0], v_s[0] + P
+    for i in range(v_s.shape[0]):
+        r0 = min(r0, v_s[i])
+        r1 = max(r1, v_s[i] + P)
+    return r0, r1
+
+
+@numba.njit(cache=True, inline="always")
+def _tall(disparity, r, u, d, k, tol_a, tol_r, near_px):
+    """visibility.tall_surface_mask at a valid pixel (r, u) of disparity d; k = up_per_px (float32)."""
+    if d >= near_px:
+        return True
+    up = int(np.rint(np.float32(k * d)))
+    ra = min(max(r - up, 0), disparity.shape[0] - 1)
+    return up > 0 and abs(np.float32(disparity[ra, u] - d)) <= np.float32(tol_a + np.float32(tol_r * d))
+
+
 @numba.njit(cache=True)
 def hidden_share(disparity, road_d, v_s, u_s, P, tol_px, tall_only, up_per_px, fit_tol_px, fit_tol_rel,
                  near_px=np.inf):
@@ -306,16 +326,12 @@ def hidden_share(disparity, road_d, v_s, u_s, P, tol_px, tall_only, up_per_px, f
 
     up_per_px = max_height_m · fy / (fx·B): rows of max_height_m per px of disparity.
     """
-    h, w = disparity.shape
+    w = disparity.shape[1]
     Gi, Gj = v_s.shape[0], u_s.shape[0]
     out = np.zeros((Gi, Gj), np.float64)
     if Gi == 0 or Gj == 0:
         return out
-    r0 = v_s[0]
-    r1 = v_s[0]
-    for i in range(Gi):
-        r0 = min(r0, v_s[i])
-        r1 = max(r1, v_s[i] + P)
+    r0, r1 = _grid_rows(v_s, P)
     occ = np.empty((r1 - r0, Gj), np.float32)
     suffix = np.empty(w + 1, np.float32)
     k = np.float32(up_per_px)
@@ -325,10 +341,8 @@ def hidden_share(disparity, road_d, v_s, u_s, P, tol_px, tall_only, up_per_px, f
         for u in range(w - 1, -1, -1):
             d = disparity[r, u]
             ok = d > 0
-            if ok and tall_only and not d >= near_px:
-                up = int(np.rint(np.float32(k * d)))
-                ra = min(max(r - up, 0), h - 1)
-                ok = up > 0 and abs(np.float32(disparity[ra, u] - d)) <= np.float32(tol_a + np.float32(tol_r * d))
+            if ok and tall_only:
+                ok = _tall(disparity, r, u, d, k, tol_a, tol_r, near_px)
             x = np.float32(np.float32(u) - d) if ok else np.float32(np.inf)
             suffix[u] = min(suffix[u + 1], x)
         for j in range(Gj):
@@ -352,16 +366,11 @@ def hidden_share(disparity, road_d, v_s, u_s, P, tol_px, tall_only, up_per_px, f
 def tall_share(disparity, v_s, u_s, P, up_per_px, fit_tol_px, fit_tol_rel, near_px=np.inf):
     """Per patch, the share of its pixels in visibility.tall_surface_mask (the same float32 steps),
     on the grid's rows only: (Gi, Gj) float64. up_per_px as in :func:`hidden_share`."""
-    h, w = disparity.shape
-    Gi, Gj = v_s.shape[0], u_s.shape[0]
-    out = np.zeros((Gi, Gj), np.float64)
-    if Gi == 0 or Gj == 0:
+    w = disparity.shape[1]
+    out = np.zeros((v_s.shape[0], u_s.shape[0]), np.float64)
+    if out.size == 0:
         return out
-    r0 = v_s[0]
-    r1 = v_s[0]
-    for i in range(Gi):
-        r0 = min(r0, v_s[i])
-        r1 = max(r1, v_s[i] + P)
+    r0, r1 = _grid_rows(v_s, P)
     nn = np.zeros((r1 - r0 + 1, w + 1), np.int32)
     k = np.float32(up_per_px)
     tol_a, tol_r = np.float32(fit_tol_px), np.float32(fit_tol_rel)
@@ -370,20 +379,12 @@ def tall_share(disparity, v_s, u_s, P, up_per_px, fit_tol_px, fit_tol_rel, near_
         y = r - r0 + 1
         for u in range(w):
             d = disparity[r, u]
-            tall = False
-            if d > 0:
-                if d >= near_px:
-                    tall = True
-                else:
-                    up = int(np.rint(np.float32(k * d)))
-                    ra = min(max(r - up, 0), h - 1)
-                    tall = up > 0 and abs(np.float32(disparity[ra, u] - d)) <= np.float32(tol_a + np.float32(tol_r * d))
-            if tall:
+            if d > 0 and _tall(disparity, r, u, d, k, tol_a, tol_r, near_px):
                 c += 1
             nn[y, u + 1] = nn[y - 1, u + 1] + c
-    for i in range(Gi):
+    for i in range(out.shape[0]):
         a, b = v_s[i] - r0, v_s[i] - r0 + P
-        for j in range(Gj):
+        for j in range(out.shape[1]):
             x0, x1 = u_s[j], min(u_s[j] + P, w)
             out[i, j] = (nn[b, x1] - nn[a, x1] - nn[b, x0] + nn[a, x0]) / float(P * P)
     return out
@@ -400,11 +401,7 @@ def disparity_sums(disparity, v_s, u_s, P):
     count = np.zeros((Gi, Gj), np.float32)
     if Gi == 0 or Gj == 0:
         return total, count
-    r0 = v_s[0]
-    r1 = v_s[0]
-    for i in range(Gi):
-        r0 = min(r0, v_s[i])
-        r1 = max(r1, v_s[i] + P)
+    r0, r1 = _grid_rows(v_s, P)
     ii = np.zeros((r1 - r0 + 1, w + 1), np.float64)
     nn = np.zeros((r1 - r0 + 1, w + 1), np.int32)
     for r in range(r0, r1):
@@ -425,6 +422,18 @@ def disparity_sums(disparity, v_s, u_s, P):
             total[i, j] = np.float32(ii[b, x1] - ii[a, x1] - ii[b, x0] + ii[a, x0])
             count[i, j] = np.float32(nn[b, x1] - nn[a, x1] - nn[b, x0] + nn[a, x0])
     return total, count
+
+
+@numba.njit(cache=True, inline="always")
+def _span(counts, need):
+    """(first, last) index whose count is at least ``need``; (-1, -1) when none is."""
+    first, last = -1, -1
+    for i in range(counts.shape[0]):
+        if counts[i] >= need:
+            if first < 0:
+                first = i
+            last = i
+    return first, last
 
 
 @numba.njit(cache=True)
@@ -455,43 +464,24 @@ def fit_boxes(u, width, v_top, v_bot, disp, disparity, tol_px, tol_rel, min_shar
             if drop_share >= 0 and size > 0 and valid / size >= drop_share:
                 keep[i] = False
             continue
-        first, last = -1, -1
-        for r in range(rows):  # rows where at least half the pixels agree
-            k = 0
+        row_k = np.zeros(rows, np.int64)
+        for r in range(rows):
             for c in range(cols):
-                k += agree[r, c]
-            if 2 * k >= cols:
-                if first < 0:
-                    first = r
-                last = r
+                row_k[r] += agree[r, c]
+        first, last = _span(row_k, (cols + 1) // 2)  # rows where at least half the pixels agree
         if first < 0:
-            for r in range(rows):
-                k = 0
-                for c in range(cols):
-                    k += agree[r, c]
-                if k > 0:
-                    if first < 0:
-                        first = r
-                    last = r
+            first, last = _span(row_k, 1)
         n_rows = last - first + 1
-        c_first, c_last = -1, -1
-        for c in range(cols):
-            k = 0
-            for r in range(first, last + 1):
-                k += agree[r, c]
-            if 2 * k >= n_rows:
-                if c_first < 0:
-                    c_first = c
-                c_last = c
-        if c_first < 0:
+        col_k = np.zeros(cols, np.int64)  # over those rows, then (if no column has half) over all
+        col_all = np.zeros(cols, np.int64)
+        for r in range(rows):
             for c in range(cols):
-                k = 0
-                for r in range(rows):
-                    k += agree[r, c]
-                if k > 0:
-                    if c_first < 0:
-                        c_first = c
-                    c_last = c
+                col_all[c] += agree[r, c]
+                if first <= r <= last:
+                    col_k[c] += agree[r, c]
+        c_first, c_last = _span(col_k, (n_rows + 1) // 2)
+        if c_first < 0:
+            c_first, c_last = _span(col_all, 1)
         t2[i], b2[i] = r0 + first, r0 + last
         u2[i], w2[i] = c0 + c_first, c_last - c_first + 1
     return u2, w2, t2, b2, keep
@@ -501,7 +491,7 @@ def fit_boxes(u, width, v_top, v_bot, disp, disparity, tol_px, tol_rel, min_shar
 def tall_boxes(u, width, v_bot, disp, disparity, rows_per_px, tol_px, tol_rel, reach_px):
     """detector.on_tall_surface per stixel: (n,) bool. rows_per_px = fy · max_height_m / (fx·B)."""
     n = u.shape[0]
-    h, w_img = disparity.shape
+    w_img = disparity.shape[1]
     out = np.zeros(n, np.bool_)
     ta, tr = np.float32(tol_px), np.float32(tol_rel)
     for i in range(n):

@@ -19,6 +19,7 @@ from __future__ import annotations
 from proto import messages as m
 from services.common.join import ClosedFrame, FrameJoin
 from services.common.runtime import Input, Service
+from services.uon import stixels
 from services.uon.config import UonConfig
 from services.uon.step import UonStep, load_model
 
@@ -41,6 +42,7 @@ class UonNode(Service):
     def setup(self) -> None:
         self.frames = FRAME_STREAMS[self.config.pace]
         self.step = UonStep(self.config)
+        stixels.warm_up()  # compile before the first frame, not on it
         self.join = FrameJoin(_PARTS, self.config.disparity_wait_ms / 1e3, self.config.cache_frames)
         self.swaps = 0
         self.unpaired = 0  # heat maps published without their disparity

@@ -48,8 +48,8 @@ def disparity_on_grid(disparity: np.ndarray, shape: tuple[int, int]) -> np.ndarr
     if d.shape == tuple(shape):
         return d
     s = shape[1] / d.shape[1]
-    out = cv2.resize(d, (int(shape[1]), int(shape[0])), interpolation=cv2.INTER_NEAREST)
-    return out * np.float32(s)
+    # scaled before the resize (nearest copies values, so the result is the same): on the smaller grid
+    return cv2.resize(d * np.float32(s), (int(shape[1]), int(shape[0])), interpolation=cv2.INTER_NEAREST)
 
 
 def heatmap_probs(model: UonModel, left: np.ndarray, camera: CameraModel, cfg: UonConfig) -> np.ndarray:

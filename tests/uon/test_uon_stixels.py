@@ -144,3 +144,17 @@ class TestContract:
     def test_camera_width_must_match_grid(self):
         with pytest.raises(ValueError, match="camera width"):
             uon_stixels(road(48, 128), np.zeros((48, 128)), CAM, 8)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64, np.uint8])
+def test_argmax3_is_numpys_argmax_ties_included(dtype):
+    from services.uon.stixels import argmax3
+
+    rng = np.random.default_rng(3)
+    probs = rng.integers(0, 4, (3, 37, 53)).astype(dtype)  # few levels: many ties of two and three
+    assert np.array_equal(argmax3(probs), probs.argmax(axis=0))
+    assert argmax3(probs).dtype == np.uint8
+    strided = np.asarray(rng.random((37, 53, 3)), dtype).transpose(2, 0, 1)  # the (H, W, 3) layout
+    assert np.array_equal(argmax3(strided), strided.argmax(axis=0))
+    with pytest.raises(ValueError, match="3, H, W"):
+        argmax3(probs[:2])

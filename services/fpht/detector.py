@@ -208,7 +208,7 @@ def fit_to_disparity(u: np.ndarray, width: np.ndarray, v_top: np.ndarray, v_bot:
     (services.fpht.kernels.fit_boxes), the same result.
     """
     if compiled:
-        return kernels.fit_boxes(np.asarray(u), np.asarray(width), np.asarray(v_top), np.asarray(v_bot),
+        return kernels.fit_boxes(*(np.asarray(a, np.int64) for a in (u, width, v_top, v_bot)),
                                  np.ascontiguousarray(disp, np.float32), np.ascontiguousarray(disparity, np.float32),
                                  tol_px, tol_rel, min_share, -1.0 if drop_share is None else drop_share)
     u, width, v_top, v_bot = (np.array(a, dtype=np.int64, copy=True) for a in (u, width, v_top, v_bot))

@@ -137,3 +137,33 @@ def test_cluster_labels_compiled_equal_numpy(seed):
     b = label_clusters(points, d, 1.0, 0.05, compiled=False)
     assert np.array_equal(a, b)
     assert 5 < a.max() < points.sum() - 5  # neither all singletons nor one cluster
+
+
+_SIGNATURES = """
+import numba, json
+from services.fpht import kernels
+from services.uon import stixels
+kernels.warm_up(); stixels.warm_up()
+def signatures():
+    return {mod.__name__ + "." + n: len(f.signatures) for mod in (kernels, stixels) for n, f in vars(mod).items()
+            if isinstance(f, numba.core.registry.CPUDispatcher)}
+before = signatures()
+from services.fpht.config import FphtConfig
+from services.fpht.step import fpht_columns
+from tests.fpht import scenes
+for name in ("box5", "car", "box_near"):
+    fpht_columns(*scenes.native_messages(name), FphtConfig())
+print(json.dumps({k: [before[k], n] for k, n in signatures().items() if n != before[k]}))
+"""
+
+
+def test_warm_up_compiles_every_signature_the_detector_uses():
+    """A node warms its kernels up at start; a kernel first compiled on a frame stalls the pipeline
+    for seconds (an int32 argument where the warm-up passed int64 did)."""
+    import json
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", _SIGNATURES], capture_output=True, text=True, check=True,
+                         cwd=str(__import__("pathlib").Path(__file__).resolve().parents[2]))
+    assert json.loads(out.stdout.strip().splitlines()[-1]) == {}

@@ -111,8 +111,10 @@ class FphtConfig(BaseModel):
     min_cluster_llr: float = Field(0.0, ge=0, le=1e6,
                                    description="clusters need a mean −llr (= T/2) above gamma/2 + this")
     min_cluster_points: int = Field(1, ge=1, le=1000, description="smaller clusters are discarded")
-    min_stixel_t_sum: float = Field(10.0, ge=0, le=1e7, description="each stixel's own points' T must add up to this "
-                                                                   "(0 = no such test). 10 on data/tune2048: FPHT 1.57 -> 1.45 FP per frame at the same 53.4 %")
+    min_stixel_t_sum: float = Field(15.0, ge=0, le=1e7, description="each stixel's own points' T must add up to this "
+                                                                   "(0 = no such test). 10 on data/tune2048: FPHT 1.57 -> 1.45 FP per frame at the same "
+                                                                   "53.4 %; 15 with 8 input px stixels in both bands: 1.25 -> 1.18 (data/valB2048 "
+                                                                   "1.08 -> 0.92), the same detection and Fusion-Prob (20: one instance fewer)")
     min_cluster_t_sum: float = Field(30.0, ge=0, le=1e7,
                                      description="clusters need their points' T to add up to this (0 = no such test; "
                                                  "γ then decides per point). 30 with gamma_far 4 and one-point "

@@ -7,8 +7,8 @@
    changes; a column with two separate obstacle runs yields two stixels.
 3. Its 3-D position comes from the mean of the valid disparities (> 0) inside the stixel box.
 
-Everything is vectorised (the argmax is one compiled pass): one pass over the image reduces it to
-(H, n_columns) sums, after which each stixel costs a few array lookups.
+One pass over the image reduces it to (H, n_columns) obstacle counts (the argmax is one compiled
+pass); the stixels' confidences and disparities are then summed over their own boxes only.
 """
 
 from __future__ import annotations
@@ -32,15 +32,9 @@ def _band_view(img: np.ndarray, sw: int, ncols: int) -> np.ndarray:
     return img.reshape(h, ncols, sw)
 
 
-def _band_sums(img: np.ndarray, sw: int, ncols: int, cols: np.ndarray | None = None) -> np.ndarray:
-    """(H, W) -> (H, ncols) sums over stixel-column bands, or (H, len(cols)) for those bands only.
-
-    Restricting to the bands holding stixels keeps the 3-D step proportional to what was found.
-    """
-    v = _band_view(img, sw, ncols)
-    if cols is not None:
-        v = v[:, cols, :]
-    return v.sum(axis=2, dtype=np.float64)
+def _band_sums(img: np.ndarray, sw: int, ncols: int) -> np.ndarray:
+    """(H, W) -> (H, ncols) sums over stixel-column bands."""
+    return _band_view(img, sw, ncols).sum(axis=2, dtype=np.float64)
 
 
 def _obstacle_counts(argmax: np.ndarray, sw: int, ncols: int) -> np.ndarray:
@@ -87,8 +81,11 @@ def argmax3(probs: np.ndarray) -> np.ndarray:
 
 def warm_up() -> None:
     """Compile (or load from numba's cache) the kernel for the heat maps' dtypes before the first frame."""
+    box = np.zeros(1, np.int64), np.ones(1, np.int64)
     for dtype in (np.float32, np.float64, np.uint8):
         _argmax3(np.zeros((3, 1, 1), dtype))
+        _box_sums(np.zeros((1, 1), dtype), *box, *box)
+    _box_valid_means(np.zeros((1, 1), np.float32), *box, *box)
 
 
 def _aligned(argmax: np.ndarray, sw: int, obstacle_fraction: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -154,22 +151,48 @@ def _runs(aligned: np.ndarray, min_rows: int) -> tuple[np.ndarray, np.ndarray, n
     return col_s[keep], v_start[keep], v_end[keep]
 
 
+@numba.njit(cache=True)
+def _box_sums(img, v0, v1, u0, u1):
+    """(n,) float64 sums of img over the boxes rows v0 … v1 − 1, columns u0 … u1 − 1."""
+    out = np.zeros(v0.shape[0])
+    for i in range(v0.shape[0]):
+        s = 0.0
+        for r in range(v0[i], v1[i]):
+            for c in range(u0[i], u1[i]):
+                s += img[r, c]
+        out[i] = s
+    return out
+
+
+@numba.njit(cache=True)
+def _box_valid_means(d, v0, v1, u0, u1):
+    """(n,) mean of the valid (finite, > 0) values of d in each box, 0 where there is none."""
+    out = np.zeros(v0.shape[0])
+    for i in range(v0.shape[0]):
+        s, k = 0.0, 0
+        for r in range(v0[i], v1[i]):
+            for c in range(u0[i], u1[i]):
+                x = d[r, c]
+                if np.isfinite(x) and x > 0:
+                    s += x
+                    k += 1
+        if k:
+            out[i] = s / k
+    return out
+
+
 class _Boxes:
-    """Sums over the stixel boxes, computed only over the bands that hold stixels (keeps the 3-D
-    step proportional to what was found)."""
+    """Sums over the stixel boxes, one compiled loop over each box's own pixels (the work follows
+    what was found, not the image)."""
 
-    def __init__(self, col: np.ndarray, v0: np.ndarray, v1: np.ndarray, sw: int, ncols: int) -> None:
-        self.v0, self.v1, self.sw, self.ncols = v0, v1, sw, ncols
-        self.used, self.k = np.unique(col, return_inverse=True)  # `k` indexes the used bands
-
-    def sums(self, bands: np.ndarray) -> np.ndarray:
-        """(H, len(used)) band sums -> (n,) sums over each stixel's rows."""
-        c = _row_cumsum(bands)
-        return c[self.v1, self.k] - c[self.v0, self.k]
+    def __init__(self, col: np.ndarray, v0: np.ndarray, v1: np.ndarray, sw: int, width: int) -> None:
+        self.v0, self.v1 = v0.astype(np.int64), v1.astype(np.int64)
+        self.u0 = (col * sw).astype(np.int64)
+        self.u1 = np.minimum(self.u0 + sw, width)
 
     def image_sums(self, img: np.ndarray) -> np.ndarray:
         """(n,) sums of an (H, W) image over each stixel box."""
-        return self.sums(_band_sums(img, self.sw, self.ncols, self.used))
+        return _box_sums(np.ascontiguousarray(img), self.v0, self.v1, self.u0, self.u1)
 
     def confidences(self, probs: np.ndarray, area: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(n,) mean p(obstacle) and mean p(obstacle) + p(background) (eq. 3) over each box."""
@@ -179,11 +202,7 @@ class _Boxes:
 
     def mean_disparity(self, disparity: np.ndarray) -> np.ndarray:
         """(n,) mean of the valid (finite, > 0) disparities in each box, 0 where there is none."""
-        d = _band_view(disparity.astype(np.float32, copy=False), self.sw, self.ncols)[:, self.used, :]
-        valid = np.isfinite(d) & (d > 0)
-        cnt = self.sums(valid.sum(axis=2, dtype=np.float64))
-        tot = self.sums(np.where(valid, d, np.float32(0)).sum(axis=2, dtype=np.float64))
-        return np.divide(tot, cnt, out=np.zeros(len(cnt)), where=cnt > 0)
+        return _box_valid_means(np.ascontiguousarray(disparity, np.float32), self.v0, self.v1, self.u0, self.u1)
 
 
 def _metric(disp_mean: np.ndarray, rows: np.ndarray, camera: CameraModel | None) -> tuple[np.ndarray, np.ndarray]:
@@ -230,7 +249,6 @@ def uon_stixels(argmax: np.ndarray, disparity: np.ndarray | None, camera: Camera
     argmax, disparity, probs = _check_inputs(argmax, disparity, camera, stixel_width, probs,
                                              obstacle_fraction, min_confidence)
     sw = int(stixel_width)
-    ncols = -(-argmax.shape[1] // sw)
     band_obst, widths, aligned = _aligned(argmax, sw, obstacle_fraction)
     col, v0, v1 = _runs(aligned, min_rows)
     n = len(col)
@@ -240,7 +258,7 @@ def uon_stixels(argmax: np.ndarray, disparity: np.ndarray | None, camera: Camera
     area = (v1 - v0) * widths[col]
     c_obst = _row_cumsum(band_obst)
     n_obst = c_obst[v1, col] - c_obst[v0, col]
-    boxes = _Boxes(col, v0, v1, sw, ncols)
+    boxes = _Boxes(col, v0, v1, sw, argmax.shape[1])
     disp_mean = np.zeros(n) if disparity is None else boxes.mean_disparity(disparity)
     confidence, p_uon = (n_obst / area,) * 2 if probs is None else boxes.confidences(probs, area)
     distance, height = _metric(disp_mean, v1 - v0, camera if disparity is not None else None)

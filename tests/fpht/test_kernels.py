@@ -153,13 +153,21 @@ from services.fpht.step import fpht_columns
 from tests.fpht import scenes
 for name in ("box5", "car", "box_near"):
     fpht_columns(*scenes.native_messages(name), FphtConfig())
+import numpy as np
+from services.uon.stixels import uon_stixels
+r = scenes.scene_native("box_near")  # UON's stixels on a heat map as the node makes it (float32)
+probs = np.zeros((3,) + r.labels.shape, np.float32)
+probs[0] = r.labels == 1
+probs[1] = r.instances > 0
+probs[2] = 1 - probs[0] - probs[1]
+uon_stixels(stixels.argmax3(probs), r.disparity.astype(np.float32), r.camera, 8, probs)
 print(json.dumps({k: [before[k], n] for k, n in signatures().items() if n != before[k]}))
 """
 
 
 def test_warm_up_compiles_every_signature_the_detector_uses():
-    """A node warms its kernels up at start; a kernel first compiled on a frame stalls the pipeline
-    for seconds (an int32 argument where the warm-up passed int64 did)."""
+    """A node warms its kernels up at start (FPHT's and UON's stixel kernels); a kernel first compiled
+    on a frame stalls the pipeline for seconds (an int32 argument where the warm-up passed int64 did)."""
     import json
     import subprocess
     import sys

@@ -416,12 +416,15 @@ def pin_threads(n: int | None = None) -> int:
     n = process_threads() if n is None else n
     if n == 0:
         return 0
+    numba = sys.modules.get("numba")
     for var in _LIBRARY_THREAD_VARS:
-        os.environ[var] = str(n)
+        # numba, once loaded, has read its variable and refuses another value for it at its next
+        # compile after its pool started: its count is set below instead
+        if not (numba is not None and var == "NUMBA_NUM_THREADS"):
+            os.environ[var] = str(n)
     import cv2
 
     cv2.setNumThreads(n)
-    numba = sys.modules.get("numba")
     if numba is not None:
         numba.set_num_threads(min(n, numba.config.NUMBA_NUM_THREADS))
     return n

@@ -388,23 +388,26 @@ class Diagnostics:
         return {f.name: int(getattr(self, f.name)) for f in fields(self)}
 
 
-def on_tall_patches(disparity: np.ndarray, grid: Grid, camera: CameraModel, cfg: FphtConfig,
-                    near_px: float = np.inf) -> np.ndarray:
-    """(Gi, Gj) bool: patches whose SGM pixels lie mostly (> cfg.skip_tall_share) on a surface taller
-    than the spec (visibility.tall_surface_mask; at ``near_px`` or more always). A car, a wall or a
-    tree is none of the spec's obstacles, and neither is it free road: testing such a patch
-    costs a third of the far band's time and can only give stixels the tall-surface test drops."""
-    if cfg.skip_tall_share is None:
-        return np.zeros(grid.shape, bool)
+def tall_surfaces(disparity: np.ndarray, camera: CameraModel, cfg: FphtConfig, near_px: float = np.inf) -> np.ndarray:
+    """(h, w) bool: pixels on a surface taller than the spec (visibility.tall_surface_mask; at
+    ``near_px`` or more always), once per grid for the patch skip and the visibility test."""
     fy_over_fb = camera.fy / (camera.fx * camera.baseline_m)
     if cfg.compiled:
-        share = kernels.tall_share(np.ascontiguousarray(disparity, np.float32), grid.v_s.astype(np.int64),
-                                   grid.u_s.astype(np.int64), grid.size, cfg.max_obstacle_height_m * fy_over_fb,
-                                   cfg.fit_tol_px, cfg.fit_tol_rel, near_px)
-    else:
-        share = tall_share(disparity, grid, fy_over_fb, cfg.max_obstacle_height_m, cfg.fit_tol_px,
-                           cfg.fit_tol_rel, near_px)
-    return share > cfg.skip_tall_share
+        return kernels.tall_surface_mask(np.ascontiguousarray(disparity, np.float32),
+                                         cfg.max_obstacle_height_m * fy_over_fb, cfg.fit_tol_px, cfg.fit_tol_rel,
+                                         near_px)
+    return tall_surface_mask(disparity, fy_over_fb, cfg.max_obstacle_height_m, cfg.fit_tol_px, cfg.fit_tol_rel,
+                             near_px)
+
+
+def on_tall_patches(tall: np.ndarray, grid: Grid, cfg: FphtConfig) -> np.ndarray:
+    """(Gi, Gj) bool: patches whose pixels lie mostly (> cfg.skip_tall_share) in ``tall``
+    (:func:`tall_surfaces`). A car, a wall or a tree is none of the spec's obstacles, and neither is
+    it free road: testing such a patch costs a third of the far band's time and can only give
+    stixels the tall-surface test drops."""
+    if cfg.skip_tall_share is None:
+        return np.zeros(grid.shape, bool)
+    return tall_share(tall, grid) > cfg.skip_tall_share
 
 
 def detect_grid(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, camera: CameraModel,
@@ -419,7 +422,9 @@ def detect_grid(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, came
         return make_columns(0), Diagnostics()
     sums = _valid_sums(disparity, grid, cfg.compiled)
     near_px = np.inf if max_disparity is None else float(max_disparity)
-    skip = on_tall_patches(disparity, grid, camera, cfg, near_px)
+    needs_tall = cfg.skip_tall_share is not None or (cfg.visibility and cfg.tall_occluders_only)
+    tall = tall_surfaces(disparity, camera, cfg, near_px) if needs_tall else None
+    skip = on_tall_patches(tall, grid, cfg)
     grid, stats = evaluate_patches(left, right, disparity, camera, cfg, sums, skip)
     points = obstacle_points(stats, cfg)
     if cfg.min_sgm_valid_share > 0:
@@ -433,17 +438,13 @@ def detect_grid(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, came
     untestable = np.zeros(grid.shape, bool)
     if cfg.visibility:
         road_d = np.maximum(road_disparity(np.arange(disparity.shape[0]), camera), 0.0)
-        fy_over_fb = camera.fy / (camera.fx * camera.baseline_m)
+        occluder = tall if cfg.tall_occluders_only else None
         if cfg.compiled:
             hidden = kernels.hidden_share(
                 np.ascontiguousarray(disparity, np.float32), road_d.astype(np.float32), grid.v_s.astype(np.int64),
-                grid.u_s.astype(np.int64), grid.size, cfg.visibility_tol_px, cfg.tall_occluders_only,
-                cfg.max_obstacle_height_m * fy_over_fb, cfg.fit_tol_px, cfg.fit_tol_rel, near_px)
+                grid.u_s.astype(np.int64), grid.size, cfg.visibility_tol_px,
+                np.ones(disparity.shape, bool) if occluder is None else occluder)
         else:
-            occluder = None
-            if cfg.tall_occluders_only:
-                occluder = tall_surface_mask(disparity, fy_over_fb, cfg.max_obstacle_height_m, cfg.fit_tol_px,
-                                             cfg.fit_tol_rel, near_px)
             hidden = hidden_share(disparity, road_d, grid, cfg.visibility_tol_px, occluder)
         untestable = stats.valid & (hidden > cfg.max_hidden_share)
         points &= ~untestable

@@ -12,9 +12,9 @@ float32 and sums with numpy's float32 reductions; here sums run in float64 on th
 
 A patch's work stays in cache (a few hundred samples) instead of the (Gi, P, Gj, P + 2K)
 mosaics of the numpy path, and nothing is gathered twice. Also here: the visibility share
-(visibility.hidden_share on the grid's rows only), the share of tall-surface pixels per patch,
-the per-patch SGM sums, the stixels' fit to SGM and their tall-surface test, and the clusters'
-union-find, each giving the numpy code's values exactly.
+(visibility.hidden_share on the grid's rows only), the tall-surface mask, the per-patch SGM sums,
+the stixels' fit to SGM and their tall-surface test, and the clusters' union-find, each giving
+the numpy code's values exactly.
 """
 
 from __future__ import annotations
@@ -307,25 +307,32 @@ def _grid_rows(v_s, P):
     return r0, r1
 
 
-@numba.njit(cache=True, inline="always")
-def _tall(disparity, r, u, d, k, tol_a, tol_r, near_px):
-    """visibility.tall_surface_mask at a valid pixel (r, u) of disparity d; k = up_per_px (float32)."""
-    if d >= near_px:
-        return True
-    up = int(np.rint(np.float32(k * d)))
-    ra = min(max(r - up, 0), disparity.shape[0] - 1)
-    return up > 0 and abs(np.float32(disparity[ra, u] - d)) <= np.float32(tol_a + np.float32(tol_r * d))
+@numba.njit(cache=True)
+def tall_surface_mask(disparity, up_per_px, tol_px, tol_rel, near_px=np.inf):
+    """visibility.tall_surface_mask, the same float32 steps: (h, w) bool. up_per_px = max_height_m ·
+    fy / (fx·B): rows of max_height_m per px of disparity."""
+    h, w = disparity.shape
+    out = np.zeros((h, w), np.bool_)
+    k, tol_a, tol_r = np.float32(up_per_px), np.float32(tol_px), np.float32(tol_rel)
+    for r in range(h):
+        for u in range(w):
+            d = disparity[r, u]
+            if not d > 0:
+                continue
+            if d >= near_px:
+                out[r, u] = True
+                continue
+            up = int(np.rint(np.float32(k * d)))
+            ra = min(max(r - up, 0), h - 1)
+            out[r, u] = up > 0 and abs(np.float32(disparity[ra, u] - d)) <= np.float32(tol_a + np.float32(tol_r * d))
+    return out
 
 
 @numba.njit(cache=True)
-def hidden_share(disparity, road_d, v_s, u_s, P, tol_px, tall_only, up_per_px, fit_tol_px, fit_tol_rel,
-                 near_px=np.inf):
-    """visibility.hidden_share (with visibility.tall_surface_mask as the occluders when
-    ``tall_only``, and every pixel at ``near_px`` or more) on the grid's rows only, the same
-    float32 steps: (Gi, Gj) float64.
-
-    up_per_px = max_height_m · fy / (fx·B): rows of max_height_m per px of disparity.
-    """
+def hidden_share(disparity, road_d, v_s, u_s, P, tol_px, occluder):
+    """visibility.hidden_share on the grid's rows only, the same float32 steps: (Gi, Gj) float64.
+    ``occluder``: (h, w) bool, the pixels that may occlude (e.g. :func:`tall_surface_mask`; all
+    True for every valid pixel)."""
     w = disparity.shape[1]
     Gi, Gj = v_s.shape[0], u_s.shape[0]
     out = np.zeros((Gi, Gj), np.float64)
@@ -334,16 +341,11 @@ def hidden_share(disparity, road_d, v_s, u_s, P, tol_px, tall_only, up_per_px, f
     r0, r1 = _grid_rows(v_s, P)
     occ = np.empty((r1 - r0, Gj), np.float32)
     suffix = np.empty(w + 1, np.float32)
-    k = np.float32(up_per_px)
-    tol_a, tol_r = np.float32(fit_tol_px), np.float32(fit_tol_rel)
     for r in range(r0, r1):
         suffix[w] = np.inf
         for u in range(w - 1, -1, -1):
             d = disparity[r, u]
-            ok = d > 0
-            if ok and tall_only:
-                ok = _tall(disparity, r, u, d, k, tol_a, tol_r, near_px)
-            x = np.float32(np.float32(u) - d) if ok else np.float32(np.inf)
+            x = np.float32(np.float32(u) - d) if d > 0 and occluder[r, u] else np.float32(np.inf)
             suffix[u] = min(suffix[u + 1], x)
         for j in range(Gj):
             occ[r - r0, j] = suffix[min(u_s[j] + P, w)]
@@ -359,34 +361,6 @@ def hidden_share(disparity, road_d, v_s, u_s, P, tol_px, tall_only, up_per_px, f
                     fh = float(P)
                 s += P - min(max(fh, 0.0), float(P))
             out[i, j] = s / float(P * P)
-    return out
-
-
-@numba.njit(cache=True)
-def tall_share(disparity, v_s, u_s, P, up_per_px, fit_tol_px, fit_tol_rel, near_px=np.inf):
-    """Per patch, the share of its pixels in visibility.tall_surface_mask (the same float32 steps),
-    on the grid's rows only: (Gi, Gj) float64. up_per_px as in :func:`hidden_share`."""
-    w = disparity.shape[1]
-    out = np.zeros((v_s.shape[0], u_s.shape[0]), np.float64)
-    if out.size == 0:
-        return out
-    r0, r1 = _grid_rows(v_s, P)
-    nn = np.zeros((r1 - r0 + 1, w + 1), np.int32)
-    k = np.float32(up_per_px)
-    tol_a, tol_r = np.float32(fit_tol_px), np.float32(fit_tol_rel)
-    for r in range(r0, r1):
-        c = 0
-        y = r - r0 + 1
-        for u in range(w):
-            d = disparity[r, u]
-            if d > 0 and _tall(disparity, r, u, d, k, tol_a, tol_r, near_px):
-                c += 1
-            nn[y, u + 1] = nn[y - 1, u + 1] + c
-    for i in range(out.shape[0]):
-        a, b = v_s[i] - r0, v_s[i] - r0 + P
-        for j in range(out.shape[1]):
-            x0, x1 = u_s[j], min(u_s[j] + P, w)
-            out[i, j] = (nn[b, x1] - nn[a, x1] - nn[b, x0] + nn[a, x0]) / float(P * P)
     return out
 
 
@@ -582,8 +556,7 @@ def warm_up() -> None:
                  np.zeros((1, 1), np.bool_))
     fine_stage(img, stack, 0, v_s, u_s, P, np.zeros(1, np.float32), np.zeros(1, np.float32),
                np.zeros((1, 1), np.float32), 0.25, 1)
-    hidden_share(img, np.zeros(2 * P, np.float32), v_s, u_s, P, 1.0, True, 1.0, 0.5, 0.02, np.inf)
-    tall_share(img, v_s, u_s, P, 1.0, 0.5, 0.02, np.inf)
+    hidden_share(img, np.zeros(2 * P, np.float32), v_s, u_s, P, 1.0, tall_surface_mask(img, 1.0, 0.5, 0.02, np.inf))
     disparity_sums(img, v_s, u_s, P)
     one = np.zeros(1, np.int64)
     fit_boxes(one, one + 1, one, one, np.zeros(1, np.float32), img, 0.5, 0.02, 0.2, -1.0)

@@ -52,10 +52,8 @@ def tall_surface_mask(disparity: np.ndarray, fy_over_fb: float, max_height_m: fl
     return (d > 0) & (((up > 0) & (np.abs(above - d) <= tol_px + tol_rel * d)) | (d >= near_px))
 
 
-def tall_share(disparity: np.ndarray, grid: Grid, fy_over_fb: float, max_height_m: float, tol_px: float = 1.0,
-               tol_rel: float = 0.02, near_px: float = np.inf) -> np.ndarray:
-    """(Gi, Gj): share of every patch's pixels in :func:`tall_surface_mask`."""
-    tall = tall_surface_mask(disparity, fy_over_fb, max_height_m, tol_px, tol_rel, near_px)
+def tall_share(tall: np.ndarray, grid: Grid) -> np.ndarray:
+    """(Gi, Gj): share of every patch's pixels in ``tall`` (:func:`tall_surface_mask`)."""
     top = int(grid.v_s.min(initial=0))
     return integral_sums(cv2.integral(tall[top:].astype(np.uint8)), grid, top) / float(grid.size ** 2)
 

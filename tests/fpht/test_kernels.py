@@ -66,8 +66,9 @@ def test_visibility_and_sgm_sums_compiled_equal_numpy(box):
         occ = tall_surface_mask(disp, fy_over_fb, 0.6, 0.5, 0.02, near_px) if tall else None
         ref = hidden_share(disp, road_d, grid, 1.0, occ)
         got = kernels.hidden_share(disp, road_d.astype(np.float32), grid.v_s.astype(np.int64),
-                                   grid.u_s.astype(np.int64), grid.size, 1.0, tall, 0.6 * fy_over_fb, 0.5, 0.02,
-                                   near_px)
+                                   grid.u_s.astype(np.int64), grid.size, 1.0,
+                                   kernels.tall_surface_mask(disp, 0.6 * fy_over_fb, 0.5, 0.02, near_px) if tall
+                                   else np.ones(disp.shape, bool))
         assert np.array_equal(got, ref)
     assert (ref > 0).any()
     assert np.array_equal(initial_disparity(disp, grid, cam, 0.3, compiled=True),
@@ -75,18 +76,21 @@ def test_visibility_and_sgm_sums_compiled_equal_numpy(box):
     assert np.array_equal(sgm_valid_share(disp, grid, compiled=True), sgm_valid_share(disp, grid, compiled=False))
 
 
-def test_tall_share_compiled_equal_numpy(box):
+def test_tall_surface_mask_compiled_equal_numpy_and_its_patch_shares(box):
     from services.fpht.visibility import tall_share
 
     _, _, disp, cam, grid = box
     fy_over_fb = cam.fy / (cam.fx * cam.baseline_m)
     near = float(np.percentile(disp[disp > 0], 90))
     for near_px in (np.inf, near):
-        ref = tall_share(disp, grid, fy_over_fb, 0.6, 0.5, 0.02, near_px)
-        got = kernels.tall_share(disp, grid.v_s.astype(np.int64), grid.u_s.astype(np.int64), grid.size,
-                                 0.6 * fy_over_fb, 0.5, 0.02, near_px)
-        assert np.allclose(got, ref, rtol=0, atol=1e-7)
-        assert (ref > 0.5).any() and (ref < 0.5).any()
+        ref = tall_surface_mask(disp, fy_over_fb, 0.6, 0.5, 0.02, near_px)
+        got = kernels.tall_surface_mask(disp, 0.6 * fy_over_fb, 0.5, 0.02, near_px)
+        assert np.array_equal(got, ref)
+        share = tall_share(got, grid)
+        P = grid.size
+        direct = np.array([[ref[v:v + P, u:u + P].mean() for u in grid.u_s] for v in grid.v_s])
+        assert np.allclose(share, direct, rtol=0, atol=1e-7)
+        assert (share > 0.5).any() and (share < 0.5).any()
 
 
 @pytest.mark.parametrize("seed", [0, 1])

@@ -19,9 +19,11 @@ INT8_MODEL = "models/uon_int8.onnx"
 DEFAULT_MODEL = FLOAT_MODEL
 KNOWN_PROVIDERS = ("CUDAExecutionProvider", "CPUExecutionProvider")
 # The paper's rule for UON stixels (§III-A, Algorithm 1): 8 px stixels, a row is obstacle where the
-# median of its pixels is, no cut on length or confidence. The pure function, training's validation
-# and the quick evaluation default to it; UonConfig's defaults are the settings tuned for the service.
-PAPER_STIXELS = {"stixel_width": 8, "obstacle_fraction": 0.5, "min_rows": 1, "min_confidence": 0.0}
+# median of its pixels is, no cut on length or confidence, no geometric check. The pure function,
+# training's validation and the quick evaluation default to it; UonConfig's defaults are the settings
+# tuned for the service.
+PAPER_STIXELS = {"stixel_width": 8, "obstacle_fraction": 0.5, "min_rows": 1, "min_confidence": 0.0,
+                 "verify_min_t": None}
 
 
 def resolve_model_path(path: str | pathlib.Path) -> pathlib.Path:
@@ -66,11 +68,19 @@ class UonConfig(BaseModel):
                                                  "(0.5 = the paper's median; 0.75 keeps stixels tight on small "
                                                  "obstacles, chosen on held-out training frames, models/MODEL_CARD.md)")
     min_rows: int = Field(1, ge=1, le=256, description="shortest UON stixel kept, rows at input_width")
-    min_confidence: float = Field(0.8, ge=0.0, le=1.0,
+    min_confidence: float = Field(0.7, ge=0.0, le=1.0,
                                   description="UON stixels whose mean p(obstacle) is lower are dropped "
-                                              "(0 = the paper's argmax-only rule; 0.8 chosen for the shipped model on "
-                                              "data/tune2048, rendered with training seeds and never trained on, "
-                                              "models/MODEL_CARD.md)")
+                                              "(0 = the paper's argmax-only rule; 0.7 chosen with the geometric "
+                                              "check below by Fusion-Prob on data/tune2048, rendered with training "
+                                              "seeds and never trained on, models/MODEL_CARD.md)")
+    verify_min_t: float | None = Field(
+        5.0, description="UON stixels whose box fits the road plane better than an upright one on the image "
+                         "intensities (T <= this) are dropped (services/uon/verify.py; None = no check). 5 chosen "
+                         "on data/tune2048 and data/valB2048 (models/MODEL_CARD.md)")
+    verify_search_px: float = Field(2.0, gt=0.0, le=16.0, description="α search of the check around the road's "
+                                                                      "disparity at the stixel's foot, ± px")
+    verify_model_error_px: float = Field(0.1, ge=0.0, le=2.0, description="disparity-model error m of the check's "
+                                                                          "residual variance, px (as FPHT's)")
     view: Literal["full", "bands"] = Field("bands", description="full: the whole image at input_width; bands: the "
                                            "far band at the camera's resolution and the near band downsampled "
                                            "(services/common/bands.py), merged on the input grid. bands: "

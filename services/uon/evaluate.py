@@ -137,7 +137,7 @@ def evaluate(model_path: str, data: str, split: str = "test", limit: int | None 
     infer_ms = []
     for ref in tqdm(refs, desc=f"evaluate {split}", unit="frame", disable=not progress):
         f = ds.load(ref)
-        res = run_uon(model, f.left, f.camera, cfg, f.disparity)
+        res = run_uon(model, f.left, f.camera, cfg, f.disparity, f.right)
         infer_ms.append(res.infer_ms)
         labels, inst, band = _truth(f)
         tally.add(probs_at(res.probs, labels.shape), labels, inst, band, res.columns)
@@ -183,6 +183,11 @@ def sweep(model_path: str, data: str, split: str = "train", held_out_every: int 
     return rows
 
 
+def _optional_float(text: str) -> float | None:
+    """A number, or ``none`` for a setting that can be switched off."""
+    return None if text.lower() == "none" else float(text)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--model", default=DEFAULT_MODEL)
@@ -192,7 +197,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--input-width", type=int, default=INPUT_WIDTH)
     # the paper's rule unless told otherwise (the service's tuned settings are UonConfig's)
     for name, value in PAPER_STIXELS.items():
-        p.add_argument("--" + name.replace("_", "-"), type=type(value), default=value)
+        kind = _optional_float if value is None else type(value)
+        p.add_argument("--" + name.replace("_", "-"), type=kind, default=value)
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--view", choices=("full", "bands"), default="full",
                    help="full: the image at --input-width; bands: far band at the camera's resolution + near band")

@@ -19,7 +19,7 @@ from __future__ import annotations
 from proto import messages as m
 from services.common.join import ClosedFrame, FrameJoin
 from services.common.runtime import Input, Service
-from services.uon import stixels
+from services.uon import stixels, verify
 from services.uon.config import UonConfig
 from services.uon.step import UonStep, load_model
 
@@ -43,6 +43,7 @@ class UonNode(Service):
         self.frames = FRAME_STREAMS[self.config.pace]
         self.step = UonStep(self.config)
         stixels.warm_up()  # compile before the first frame, not on it
+        verify.warm_up()
         self.join = FrameJoin(_PARTS, self.config.disparity_wait_ms / 1e3, self.config.cache_frames)
         self.swaps = 0
         self.unpaired = 0  # heat maps published without their disparity
@@ -54,7 +55,9 @@ class UonNode(Service):
         if any(getattr(new, f) != getattr(self.config, f) for f in _MODEL_FIELDS):
             model = load_model(new)  # ModelLoadError (a ValueError) names the file and why; the old model stays
             self.swaps += 1
+        failed = self.step.failed_check
         self.step = UonStep(new, model)
+        self.step.failed_check = failed
         self.join.deadline_s = new.disparity_wait_ms / 1e3
         self.join.max_pending = new.cache_frames
 
@@ -89,4 +92,5 @@ class UonNode(Service):
         return {"model": str(step.model.path) if step else None, "providers": step.model.providers if step else [],
                 "model_swaps": getattr(self, "swaps", 0), "pace": self.config.pace,
                 "waiting_for_disparity": len(self.join) if hasattr(self, "join") else 0,
-                "without_disparity": getattr(self, "unpaired", 0)}
+                "without_disparity": getattr(self, "unpaired", 0),
+                "stixels_failed_check": step.failed_check if step else 0}

@@ -25,6 +25,7 @@ from services.uon.data import to_rgb8
 from services.uon.inference import UonModel, probs_at
 from services.uon.labels import BACKGROUND
 from services.uon.stixels import argmax3, uon_stixels
+from services.uon.verify import verified
 
 
 @dataclasses.dataclass
@@ -161,6 +162,13 @@ def stixels_on_grid(probs: np.ndarray, disparity: np.ndarray | None, camera: Cam
                        min_confidence=cfg.min_confidence)
 
 
+def check_stixels(cols: dict, left: np.ndarray, right: np.ndarray, camera: CameraModel,
+                  cfg: UonConfig) -> tuple[dict, int]:
+    """UON stixels (input pixels) that pass the geometric check of ``cfg``, and how many failed it."""
+    return verified(cols, left, right, camera, min_t=cfg.verify_min_t, search_px=cfg.verify_search_px,
+                    model_error_px=cfg.verify_model_error_px)
+
+
 def grid_stixel_width(cfg: UonConfig, grid_width: int) -> int:
     """UON stixel width (px) on a heat-map grid ``grid_width`` wide (``cfg.stixel_width`` is at input_width)."""
     return max(1, int(round(cfg.stixel_width * grid_width / cfg.input_width)))
@@ -176,11 +184,14 @@ def without_ego(probs: np.ndarray, mask: np.ndarray) -> np.ndarray:
 
 
 def run_uon(model: UonModel, left: np.ndarray, camera: CameraModel, cfg: UonConfig,
-            disparity: np.ndarray | None = None) -> UonResult:
-    """Heat map and stixels of one left image (the whole UON channel, in-process)."""
+            disparity: np.ndarray | None = None, right: np.ndarray | None = None) -> UonResult:
+    """Heat map and stixels of one left image (the whole UON channel, in-process); with the right
+    image the stixels are checked geometrically as the uon service checks them."""
     t0 = time.perf_counter()
     probs = heatmap_probs(model, left, camera, cfg)
     t1 = time.perf_counter()
     cols, cam_p = stixels_from_probs(probs, camera, cfg, disparity)
+    if right is not None:
+        cols, _ = check_stixels(cols, left, right, camera, cfg)
     t2 = time.perf_counter()
     return UonResult(probs, cols, cam_p, (t1 - t0) * 1e3, (t2 - t1) * 1e3)

@@ -181,7 +181,7 @@ def compare(float_path: str, int8_path: str, data: str, split: str = "test", lim
             cfg = cfg0.model_copy(update={"view": v})
             probs = {}
             for name, model in models.items():
-                res = run_uon(model, f.left, f.camera, cfg, f.disparity)
+                res = run_uon(model, f.left, f.camera, cfg, f.disparity, f.right)
                 probs[name] = res.probs
                 tallies[name, v].add(probs_at(res.probs, f.labels.shape), f.labels, inst, band, res.columns)
             diff[v].append(float(np.abs(probs["float"][1] - probs["int8"][1]).max()))

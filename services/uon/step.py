@@ -17,7 +17,7 @@ import numpy as np
 from proto import messages as m
 from services.uon.config import UonConfig, resolve_model_path
 from services.uon.inference import UonModel, load_checked, quantise
-from services.uon.pipeline import grid_stixel_width, heatmap_probs, stixels_from_probs
+from services.uon.pipeline import check_stixels, grid_stixel_width, heatmap_probs, stixels_from_probs
 
 
 @dataclasses.dataclass
@@ -43,6 +43,7 @@ class UonStep:
     def __init__(self, cfg: UonConfig, model: UonModel | None = None) -> None:
         self.cfg = cfg
         self.model = model if model is not None else load_model(cfg)
+        self.failed_check = 0  # UON stixels the geometric check dropped (services/uon/verify.py)
 
     def heatmap(self, frame: m.StereoFrame) -> Heat:
         t0 = time.perf_counter()
@@ -57,6 +58,8 @@ class UonStep:
         d = None if disp is None else np.asarray(disp.disparity, dtype=np.float32)
         camera = heat.frame.camera
         cols, _ = stixels_from_probs(heat.probs, camera, self.cfg, d, heat.frame.ego_mask)
+        cols, dropped = check_stixels(cols, heat.frame.left, heat.frame.right, camera, self.cfg)
+        self.failed_check += dropped
         sx = camera.width / heat.probs.shape[2]
         missing = [] if disp is not None else ["stereo.disparity"]
         ms = heat.message.compute_ms + (time.perf_counter() - t0) * 1e3

@@ -28,14 +28,30 @@ class FakeClock:
         return self.now
 
 
-@pytest.fixture
-def node(oracle_model):
-    n = UonNode(RecordingSession(), config=UonConfig(model_path=str(oracle_model), input_width=128, view="full",
-                                                     stixel_width=4, disparity_wait_ms=30, intra_op_threads=1,
-                                                     pace="camera"))
+def make_node(oracle_model, **over):
+    # these frames show the left image to both cameras (a flat world): the geometric check of the
+    # stixels is off unless a test asks for it
+    cfg = dict(model_path=str(oracle_model), input_width=128, view="full", stixel_width=4, disparity_wait_ms=30,
+               intra_op_threads=1, pace="camera", verify_min_t=None)
+    n = UonNode(RecordingSession(), config=UonConfig(**{**cfg, **over}))
     n.clock = FakeClock()
     n.setup()
     return n
+
+
+@pytest.fixture
+def node(oracle_model):
+    return make_node(oracle_model)
+
+
+def test_stixels_that_fail_the_geometric_check_are_dropped_and_counted(oracle_model):
+    """Both cameras see the same image: the red block lies at disparity 0, not standing on the road
+    at its foot's disparity, so its two stixels fail the check."""
+    n = make_node(oracle_model, verify_min_t=5.0)
+    n.handle("camera.stereo", camera_frame(1))
+    n.handle("stereo.disparity", disparity_frame(1))
+    (st,) = n.session.of("uon/stixels", m.StixelFrame)
+    assert len(st) == 0 and n.status_extra()["stixels_failed_check"] == 2
 
 
 def test_heatmap_at_once_and_stixels_with_distance_when_disparity_comes(node):
@@ -109,11 +125,7 @@ def test_missing_model_fails_setup_naming_the_file(tmp_path):
 
 @pytest.fixture
 def paced(oracle_model):
-    n = UonNode(RecordingSession(), config=UonConfig(model_path=str(oracle_model), input_width=128, view="full",
-                                                     stixel_width=4, intra_op_threads=1, disparity_wait_ms=30))
-    n.clock = FakeClock()
-    n.setup()
-    return n
+    return make_node(oracle_model, pace="stereo")
 
 
 def test_paced_on_stereo_uon_works_on_the_frames_stereo_matched(paced):

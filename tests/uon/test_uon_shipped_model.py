@@ -45,7 +45,7 @@ def test_finds_a_30cm_box_at_15m(model):
     r = render(simple_scene(obstacles=[box], seed=3), CAM, noise_sigma=1.0, seed=3)
     cls = classes_from_labels(r.labels)
     assert (cls == OBSTACLE).sum() > 200  # the box is there, about 22 px tall
-    res = run_uon(model, r.left, r.camera, CFG, r.disparity)
+    res = run_uon(model, r.left, r.camera, CFG, r.disparity, r.right)
     on_box = _on(res.columns, cls == OBSTACLE)
     assert (on_box > 0.5).any(), f"no UON stixel on the box; stixels: {list(zip(res.columns['u'], res.columns['v_top']))}"
     hit = on_box > 0.5
@@ -57,7 +57,7 @@ def test_finds_a_30cm_box_at_15m(model):
 
 def test_reports_nothing_on_an_empty_road(model):
     r = render(simple_scene(seed=5), CAM, noise_sigma=1.0, seed=5)
-    res = run_uon(model, r.left, r.camera, CFG, r.disparity)
+    res = run_uon(model, r.left, r.camera, CFG, r.disparity, r.right)
     assert len(res.columns["u"]) == 0, (
         f"{len(res.columns['u'])} stixels on an empty road at "
         f"{list(zip(res.columns['u'].tolist(), res.columns['v_top'].tolist()))}")
@@ -75,12 +75,12 @@ def test_finds_a_30cm_box_at_15m_in_the_held_out_style(model):
                color=(0.45, 0.15, 0.6))
     r = render(_held_out_style(simple_scene(obstacles=[box], seed=3)), CAM, noise_sigma=1.0, seed=3)
     cls = classes_from_labels(r.labels)
-    res = run_uon(model, r.left, r.camera, CFG, r.disparity)
+    res = run_uon(model, r.left, r.camera, CFG, r.disparity, r.right)
     assert (_on(res.columns, cls == OBSTACLE) > 0.5).any(), "no UON stixel on the box in style B"
     assert match_frame(res.columns, r.labels, r.instances, ignore_band_px(CAM.fx)).n_fp == 0
 
 
 def test_reports_nothing_on_an_empty_road_in_the_held_out_style(model):
     r = render(_held_out_style(simple_scene(seed=13)), CAM, noise_sigma=1.0, seed=3)
-    res = run_uon(model, r.left, r.camera, CFG, r.disparity)
+    res = run_uon(model, r.left, r.camera, CFG, r.disparity, r.right)
     assert len(res.columns["u"]) == 0, f"{len(res.columns['u'])} stixels on an empty style-B road"

@@ -17,8 +17,9 @@ obstacle stands on the road there), and the statistic is
 with the gain/offset-free SSD, σ the frame's noise and g² the box's mean squared horizontal
 gradient. T > 0 where the upright plane explains the box better. Unlike an FPHT patch the box
 follows the obstacle's own outline, so a 5 px tall object fills it instead of a corner of an 8 px
-patch. Stixels with ``T <= verify_min_t`` are dropped; boxes that cannot be tested (untextured,
-or their samples leave the right image) are kept untouched. A stixel's ``llr`` carries −T/2 (the
+patch. Stixels with ``T <= verify_min_t`` are dropped, untextured boxes among them (T = 0: they
+give no evidence, and on the held-out frames they were plain road); boxes whose samples would
+leave the right image cannot be tested and are kept. A stixel's ``llr`` carries −T/2 (the
 sign convention of FPHT's ``llr``: negative for obstacles), NaN where untested.
 """
 
@@ -51,7 +52,9 @@ def _sample(img, r, x):
 
 @numba.njit(cache=True)
 def _box_statistics(left, right, u0, u1, v0, v1, alpha0, slant, search_px, step_px, sigma, model_error_px):
-    """(n,) T of each box (rows v0 … v1 inclusive, columns u0 … u1 − 1), NaN where untestable."""
+    """(n,) T of each box (rows v0 … v1 inclusive, columns u0 … u1 − 1): 0 where the box is untextured
+    (its variance below the noise's: no evidence either way), NaN where a sample would leave the
+    right image."""
     n = u0.shape[0]
     w = right.shape[1]
     out = np.full(n, np.nan)
@@ -76,7 +79,8 @@ def _box_statistics(left, right, u0, u1, v0, v1, alpha0, slant, search_px, step_
                 if 0 < c < w - 1:
                     g = 0.5 * (left[r, c + 1] - left[r, c - 1])
                     g2 += g * g
-        if el < npx * sigma * sigma:  # untextured: the correlation decides nothing
+        if el < npx * sigma * sigma:  # untextured: no evidence for either plane
+            out[i] = 0.0
             continue
         g2 /= npx
         d_max = alpha0[i] + search_px  # the road hypothesis lowers d above the foot row
@@ -122,7 +126,7 @@ def warm_up() -> None:
 def box_statistics(left: np.ndarray, right: np.ndarray, cols: dict, camera: CameraModel, *,
                    search_px: float, model_error_px: float) -> np.ndarray:
     """(n,) T of each stixel box in ``cols`` (input pixels) on the pair ``left``, ``right`` (any
-    8/16-bit RGB or grey, of ``camera``'s size); NaN where the box cannot be tested."""
+    8/16-bit RGB or grey, of ``camera``'s size); NaN where the box leaves the right image."""
     n = len(cols["u"])
     if n == 0:
         return np.zeros(0)
@@ -149,7 +153,7 @@ def box_statistics(left: np.ndarray, right: np.ndarray, cols: dict, camera: Came
 
 def verified(cols: dict, left: np.ndarray, right: np.ndarray, camera: CameraModel, *, min_t: float | None,
              search_px: float, model_error_px: float) -> tuple[dict, int]:
-    """The stixels that pass the check (T > ``min_t``, or untestable), with ``llr`` = −T/2, and how
+    """The stixels that pass the check (T > ``min_t``, or not testable), with ``llr`` = −T/2, and how
     many were dropped. ``min_t`` None: nothing is tested."""
     if min_t is None or len(cols["u"]) == 0:
         return cols, 0

@@ -65,13 +65,21 @@ def test_verified_drops_the_paint_keeps_the_box_and_marks_llr():
     assert same is cols_mark and dropped == 0
 
 
-def test_an_untextured_box_is_untested_and_kept():
+def test_an_untextured_box_gives_no_evidence_and_is_dropped():
     r = scenes.scene_native("flat")
     flat = np.full_like(r.left, 128)
     cols = make_columns(1, u=[300], width=[8], v_top=[200], v_bottom=[207])
-    assert np.isnan(box_statistics(flat, flat, cols, r.camera, search_px=2.0, model_error_px=0.1)[0])
+    assert box_statistics(flat, flat, cols, r.camera, search_px=2.0, model_error_px=0.1)[0] == 0.0
     kept, dropped = verified(cols, flat, flat, r.camera, min_t=5.0, search_px=2.0, model_error_px=0.1)
-    assert (len(kept["u"]), dropped) == (1, 0)
+    assert (len(kept["u"]), dropped) == (0, 1)
+
+
+def test_a_box_whose_samples_leave_the_right_image_is_kept_untested():
+    r = scenes.scene_native("box5")
+    cols = make_columns(1, u=[0], width=[8], v_top=[300], v_bottom=[307])  # the left edge: u − d < 0
+    assert np.isnan(box_statistics(r.left, r.right, cols, r.camera, search_px=2.0, model_error_px=0.1)[0])
+    kept, dropped = verified(cols, r.left, r.right, r.camera, min_t=5.0, search_px=2.0, model_error_px=0.1)
+    assert (len(kept["u"]), dropped) == (1, 0) and np.isnan(kept["llr"][0])
 
 
 def test_an_image_of_another_size_is_refused_with_its_shape():

@@ -55,13 +55,18 @@ def pair_to_grey(left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.nd
     """
     if left.shape[:2] != right.shape[:2]:
         raise ValueError(f"left {left.shape} and right {right.shape} differ in shape")
+    scale = pair_scale(left, right)
+    return to_grey(left, "left", scale), to_grey(right, "right", scale)
+
+
+def pair_scale(left: np.ndarray, right: np.ndarray) -> float | None:
+    """The common 16-to-8-bit scale of a pair for :func:`to_grey` (None for 8-bit images)."""
     if left.dtype != right.dtype:
         raise ValueError(f"left {left.dtype} and right {right.dtype} differ in dtype")
-    scale = None
-    if left.dtype == np.uint16:
-        top = max(float(np.percentile(left, 99.9)), float(np.percentile(right, 99.9)), 1.0)
-        scale = 255.0 / top
-    return to_grey(left, "left", scale), to_grey(right, "right", scale)
+    if left.dtype != np.uint16:
+        return None
+    top = max(float(np.percentile(left, 99.9)), float(np.percentile(right, 99.9)), 1.0)
+    return 255.0 / top
 
 
 def resize_to(image: np.ndarray, width: int, height: int) -> np.ndarray:

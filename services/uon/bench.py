@@ -62,6 +62,7 @@ def bench_uon(model_path: str | None = None, repetitions: int = 20, width: int =
     n_stixels = len(uon_stixels(argmax, disp, cam, stixel_width, probs)["u"])
     argmax_med, _ = _median_ms(lambda: argmax3(probs), repetitions)
     bands = bench_bands(model, cfg, repetitions)
+    check = bench_check(repetitions)
     int8 = bench_int8(repetitions=repetitions)
     return {
         "model": str(path),
@@ -77,6 +78,7 @@ def bench_uon(model_path: str | None = None, repetitions: int = 20, width: int =
         "stixels_count": n_stixels,
         "argmax_and_stixels_median_ms": round(full_med, 3),
         **bands,
+        **check,
         **int8,
     }
 
@@ -93,6 +95,27 @@ def bench_bands(model, cfg, repetitions: int) -> dict:
     b_med, b_p90 = _median_ms(lambda: heatmap_probs(model, img, cam, banded), repetitions)
     return {"heatmap_2048_full_at_input_width_median_ms": round(f_med, 2),
             "heatmap_2048_bands_median_ms": round(b_med, 2), "heatmap_2048_bands_p90_ms": round(b_p90, 2)}
+
+
+def bench_check(repetitions: int, n_boxes: int = 30) -> dict:
+    """The geometric check of UON stixels (services/uon/verify.py) on a 2048x1024 pair: ``n_boxes``
+    stixels 8 px wide and 5-60 rows tall standing on road rows (about what a test2048 frame gives at
+    the default min_confidence; its cost follows the boxes' pixels, not the image content)."""
+    from services.common.stixels import make_columns
+    from services.uon.config import UonConfig
+    from services.uon.pipeline import check_stixels
+    from services.uon.verify import warm_up
+
+    img, _, cam = _scene(2048, 1024, seed=2)
+    rng = np.random.default_rng(3)
+    foot = rng.integers(int(cam.v0) + 40, 1000, n_boxes)
+    height = rng.integers(5, 61, n_boxes)
+    cols = make_columns(n_boxes, u=rng.integers(100, 1900, n_boxes), width=np.full(n_boxes, 8),
+                        v_top=np.maximum(foot - height + 1, 0), v_bottom=foot)
+    cfg = UonConfig()
+    warm_up()
+    med, p90 = _median_ms(lambda: check_stixels(cols, img, img[..., 0], cam, cfg), repetitions)
+    return {"check_2048_median_ms": round(med, 2), "check_2048_p90_ms": round(p90, 2), "check_boxes": n_boxes}
 
 
 def _interleaved_wall_cpu_ms(fns: dict, repetitions: int, warmup: int = 2) -> dict[str, tuple[float, float]]:

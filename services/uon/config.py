@@ -74,9 +74,9 @@ class UonConfig(BaseModel):
                                               "check below by Fusion-Prob on data/tune2048, rendered with training "
                                               "seeds and never trained on, models/MODEL_CARD.md)")
     verify_min_t: float | None = Field(
-        5.0, description="UON stixels whose box fits the road plane better than an upright one on the image "
-                         "intensities (T <= this) are dropped (services/uon/verify.py; None = no check). 5 chosen "
-                         "on data/tune2048 and data/valB2048 (models/MODEL_CARD.md)")
+        2.0, description="UON stixels whose box does not fit an upright plane clearly better than the road plane "
+                         "on the image intensities (T <= this) are dropped (services/uon/verify.py; None = no "
+                         "check). 2 chosen on data/tune2048 and data/valB2048 (models/MODEL_CARD.md)")
     verify_search_px: float = Field(2.0, gt=0.0, le=16.0, description="α search of the check around the road's "
                                                                       "disparity at the stixel's foot, ± px")
     verify_model_error_px: float = Field(0.1, ge=0.0, le=2.0, description="disparity-model error m of the check's "

@@ -30,13 +30,16 @@ import numba
 import numpy as np
 
 from proto.messages import CameraModel
-from services.common.geometry import road_disparity, road_slant
+from services.common.geometry import horizon_row, road_disparity, road_slant
 from services.common.stixels import select
 from services.fpht.hypotheses import estimate_noise_sigma
-from services.stereo.sgm import pair_to_grey
+from services.stereo.sgm import pair_scale, to_grey
 
 PRESMOOTH_SIGMA_PX = 1.0  # as FPHT: widens the cost valleys so a coarse α grid finds the minimum
 SEARCH_STEP_PX = 0.125  # α grid step of both hypotheses
+COARSE = 4  # the search visits every 4th step first (0.5 px: the blurred cost valleys are wider)
+BLUR_MARGIN_PX = 4  # beyond the 3 px reach of a σ = 1 Gaussian (OpenCV's 7-tap kernel)
+NOISE_ROWS, NOISE_STRIPES = 32, 4  # where the frame's noise is estimated (_noise_sigma)
 
 
 @numba.njit(cache=True)
@@ -48,6 +51,27 @@ def _sample(img, r, x):
     t3 = t2 * t
     return (img[r, i - 1] * (-t3 + 2 * t2 - t) + img[r, i] * (3 * t3 - 5 * t2 + 2)
             + img[r, i + 1] * (-3 * t3 + 4 * t2 + t) + img[r, i + 2] * (t3 - t2)) * 0.5
+
+
+@numba.njit(cache=True)
+def _ssd(left, right, mean, el, v0, v1, u0, u1, a, s):
+    """Gain/offset-free SSD of one box against the right image sampled at d(v) = a + s·(v − v1)
+    (inf where the right samples are flat)."""
+    npx = (v1 - v0 + 1) * (u1 - u0)
+    sw = 0.0
+    sww = 0.0
+    slw = 0.0
+    for r in range(v0, v1 + 1):
+        d = a + s * (r - v1)
+        for c in range(u0, u1):
+            y = _sample(right, r, c - d)
+            sw += y
+            sww += y * y
+            slw += (left[r, c] - mean) * y
+    ew = sww - sw * sw / npx
+    if ew <= 0:
+        return np.inf
+    return 2.0 * el * (1.0 - slw / np.sqrt(el * ew))
 
 
 @numba.njit(cache=True)
@@ -87,30 +111,23 @@ def _box_statistics(left, right, u0, u1, v0, v1, alpha0, slant, search_px, step_
         d_min = alpha0[i] - search_px - slant * rows
         if u0[i] - d_max < 1 or u1[i] - 1 - d_min > w - 3:
             continue  # a sample would leave the right image
-        best_o = np.inf
-        best_f = np.inf
-        for k in range(steps):
-            a = alpha0[i] - search_px + k * step_px
-            for hyp in range(2):
-                s = slant if hyp == 1 else 0.0
-                sw = 0.0
-                sww = 0.0
-                slw = 0.0
-                for r in range(v0[i], v1[i] + 1):
-                    d = a + s * (r - v1[i])
-                    for c in range(u0[i], u1[i]):
-                        y = _sample(right, r, c - d)
-                        sw += y
-                        sww += y * y
-                        slw += (left[r, c] - mean) * y
-                ew = sww - sw * sw / npx
-                if ew <= 0:
-                    continue
-                ssd = 2.0 * el * (1.0 - slw / np.sqrt(el * ew))
-                if hyp == 0:
-                    best_o = min(best_o, ssd)
-                else:
-                    best_f = min(best_f, ssd)
+        best = np.full(2, np.inf)
+        for hyp in range(2):
+            s = slant if hyp == 1 else 0.0
+            # coarse to fine: every COARSE-th step, then the steps around the coarse minimum
+            k_best, c_best = -1, np.inf
+            for k in range(0, steps, COARSE):
+                c = _ssd(left, right, mean, el, v0[i], v1[i], u0[i], u1[i], alpha0[i] - search_px + k * step_px, s)
+                if c < c_best:
+                    k_best, c_best = k, c
+            if k_best < 0:
+                continue
+            for k in range(max(0, k_best - COARSE + 1), min(steps, k_best + COARSE)):
+                if k != k_best:
+                    c_best = min(c_best, _ssd(left, right, mean, el, v0[i], v1[i], u0[i], u1[i],
+                                              alpha0[i] - search_px + k * step_px, s))
+            best[hyp] = c_best
+        best_o, best_f = best[0], best[1]
         if np.isfinite(best_o) and np.isfinite(best_f):
             out[i] = (best_f - best_o) / (2 * sigma * sigma + model_error_px * model_error_px * g2)
     return out
@@ -138,17 +155,51 @@ def box_statistics(left: np.ndarray, right: np.ndarray, cols: dict, camera: Came
     u1 = np.clip(u0 + np.asarray(cols["width"], np.int64), 0, w)
     v0 = np.clip(np.asarray(cols["v_top"], np.int64), 0, h - 1)
     v1 = np.clip(np.asarray(cols["v_bottom"], np.int64), 0, h - 1)
-    # only the rows the boxes use (and the blur's reach) are converted
-    top, bottom = max(0, int(v0.min()) - 4), min(h, int(v1.max()) + 5)
-    gl, gr = (g.astype(np.float32) for g in pair_to_grey(left[top:bottom], right[top:bottom]))
-    # the noise of the raw image, on the same rows (road and obstacles, below the horizon)
-    sigma = max(1.0, estimate_noise_sigma(gl)) if gl.shape[0] >= 3 else 1.0
-    if PRESMOOTH_SIGMA_PX > 0:
-        gl = cv2.GaussianBlur(gl, (0, 0), PRESMOOTH_SIGMA_PX)
-        gr = cv2.GaussianBlur(gr, (0, 0), PRESMOOTH_SIGMA_PX)
     alpha0 = np.asarray(road_disparity(v1 + 0.5, camera), np.float64)
-    return _box_statistics(gl, gr, u0, u1, v0 - top, v1 - top, alpha0, float(road_slant(camera)),
-                           float(search_px), SEARCH_STEP_PX, sigma, float(model_error_px))
+    slant = float(road_slant(camera))
+    scale = pair_scale(left, right)
+    sigma = _noise_sigma(left, camera, scale)
+    top, bottom = int(v0.min()), int(v1.max()) + 1
+    gl, gr = _blurred_around(left, right, scale, u0, u1, v0, v1, alpha0 - search_px - slant * (v1 - v0 + 1),
+                             alpha0 + search_px, top, bottom)
+    return _box_statistics(gl, gr, u0, u1, v0 - top, v1 - top, alpha0, slant, float(search_px), SEARCH_STEP_PX,
+                           sigma, float(model_error_px))
+
+
+def _noise_sigma(left: np.ndarray, camera: CameraModel, scale: float | None) -> float:
+    """σ of the raw left image below the horizon, as FPHT takes it (services/fpht/MODEL.md §5), from
+    NOISE_STRIPES stripes of NOISE_ROWS rows spread over those rows, the central half of the width
+    (about a tenth of the pixels: plenty for the estimator, a tenth of the cost)."""
+    h, w = left.shape[:2]
+    first = min(max(0, int(horizon_row(camera))), h - NOISE_ROWS)
+    starts = np.linspace(max(0, first), max(0, h - NOISE_ROWS), NOISE_STRIPES).astype(int)
+    stripes = [to_grey(left[r:r + NOISE_ROWS, w // 4: max(w // 4 + 3, 3 * w // 4)], "left", scale) for r in starts]
+    block = np.concatenate(stripes, axis=0).astype(np.float32)
+    return max(1.0, estimate_noise_sigma(block)) if min(block.shape) >= 3 else 1.0
+
+
+def _blurred_around(left, right, scale, u0, u1, v0, v1, d_min, d_max, top: int, bottom: int):
+    """Grey, blurred float32 rows ``top`` … ``bottom`` − 1 of both images, exact wherever the boxes'
+    tests read them (the left box and its gradient's neighbours, the right columns the search can
+    sample), elsewhere unset: each box's crops are converted and blurred with a margin of the blur's
+    reach, so a frame costs its boxes' pixels, not the image's."""
+    h, w = left.shape[:2]
+    gl = np.zeros((bottom - top, w), np.float32)
+    gr = np.zeros((bottom - top, w), np.float32)
+    m = BLUR_MARGIN_PX
+    for i in range(len(u0)):
+        r0, r1 = max(0, int(v0[i]) - m), min(h, int(v1[i]) + 1 + m)
+        for img, dst, c0, c1 in ((left, gl, int(u0[i]) - 1, int(u1[i]) + 1),
+                                 (right, gr, int(np.floor(u0[i] - d_max[i])) - 2, int(np.ceil(u1[i] - d_min[i])) + 3)):
+            c0, c1 = max(0, c0), min(w, c1)
+            if c1 <= c0:
+                continue
+            a, b = max(0, c0 - m), min(w, c1 + m)
+            crop = to_grey(img[r0:r1, a:b], "image", scale).astype(np.float32)
+            if PRESMOOTH_SIGMA_PX > 0:
+                crop = cv2.GaussianBlur(crop, (0, 0), PRESMOOTH_SIGMA_PX)
+            dst[v0[i] - top:v1[i] + 1 - top, c0:c1] = crop[v0[i] - r0:v1[i] + 1 - r0, c0 - a:c1 - a]
+    return gl, gr
 
 
 def verified(cols: dict, left: np.ndarray, right: np.ndarray, camera: CameraModel, *, min_t: float | None,

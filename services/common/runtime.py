@@ -51,6 +51,9 @@ class Input:
     stream: str
     depth: int = 1
     parts: dict[str, str] = field(default_factory=dict)  # fills key placeholders, others are '*'
+    # False for inputs that only keep books on frames finished elsewhere (e.g. the fusion's outcomes
+    # heard by stereo): an overwritten one is counted, not reported as a frame this process gave up
+    frames: bool = True
 
 
 class _Inbox:
@@ -59,6 +62,7 @@ class _Inbox:
     def __init__(self, inputs: list[Input]):
         self._queues = {i.stream: collections.deque() for i in inputs}
         self._depth = {i.stream: i.depth for i in inputs}
+        self._frames = {i.stream: i.frames for i in inputs}
         self._cond = threading.Condition()
         self._seq = itertools.count()
         self.skipped = collections.Counter()
@@ -72,7 +76,8 @@ class _Inbox:
             if len(q) >= self._depth[stream]:
                 _, old, _ = q.popleft()
                 self.skipped[stream] += 1
-                self.overwritten.append((stream, _peek_header(old)))
+                if self._frames[stream]:
+                    self.overwritten.append((stream, _peek_header(old)))
             q.append((next(self._seq), payload, key))
             self._cond.notify()
 

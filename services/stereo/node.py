@@ -25,8 +25,9 @@ class StereoNode(Service):
     name = "stereo"
     config_model = StereoConfig
     # the fusion's outcomes (fused frames, its drop records) tell which frames are finished
-    inputs = [Input("camera.stereo"), Input("fusion.stixels", depth=16), Input("dropped", depth=16,
-                                                                                 parts={"stage": FUSION})]
+    # (under overload one can be overwritten: the frame it finished then leaves the books by timeout)
+    inputs = [Input("camera.stereo"), Input("fusion.stixels", depth=16, frames=False),
+              Input("dropped", depth=16, parts={"stage": FUSION}, frames=False)]
 
     def setup(self) -> None:
         self.step = StereoStep(self.config)

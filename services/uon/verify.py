@@ -20,7 +20,7 @@ follows the obstacle's own outline, so a 5 px tall object fills it instead of a 
 patch. Stixels with ``T <= verify_min_t`` are dropped, untextured boxes among them (T = 0: they
 give no evidence, and on the held-out frames they were plain road); boxes whose samples would
 leave the right image cannot be tested and are kept. A stixel's ``llr`` carries −T/2 (the
-sign convention of FPHT's ``llr``: negative for obstacles), NaN where untested.
+sign convention of FPHT's ``llr``: negative for obstacles), 0 where untested.
 """
 
 from __future__ import annotations
@@ -210,6 +210,6 @@ def verified(cols: dict, left: np.ndarray, right: np.ndarray, camera: CameraMode
         return cols, 0
     t = box_statistics(left, right, cols, camera, search_px=search_px, model_error_px=model_error_px)
     cols = dict(cols)
-    cols["llr"] = (-0.5 * t).astype(np.float32)
+    cols["llr"] = np.where(np.isnan(t), 0.0, -0.5 * t).astype(np.float32)  # the wire holds finite values only
     keep = ~(t <= min_t)  # NaN (untestable) is kept
     return select(cols, keep), int((~keep).sum())

@@ -205,7 +205,7 @@ def test_under_overload_frames_are_skipped_once_at_stereo_and_fused_frames_are_w
         assert up.patch("/config/camera", {"rate_hz": 2.0}).status_code == 200
     stereo_skips = [r for stage, r in drops if stage == "stereo"]
     assert len(sent) > len(window) and stereo_skips, (len(sent), len(window), drops[:5])
-    assert all("in flight downstream" in r or "newer message arrived on camera.stereo" in r for r in stereo_skips)
+    assert all("in flight downstream" in r or "newer message arrived on camera.stereo" in r for r in stereo_skips), set(stereo_skips)
     assert not [d for d in drops if d[0] in ("uon", "fpht")], drops
     complete = [f for f in window if not f.degraded]
     assert len(complete) >= 0.9 * len(window), [f.missing for f in window if f.degraded]

@@ -79,7 +79,7 @@ def test_a_box_whose_samples_leave_the_right_image_is_kept_untested():
     cols = make_columns(1, u=[0], width=[8], v_top=[300], v_bottom=[307])  # the left edge: u − d < 0
     assert np.isnan(box_statistics(r.left, r.right, cols, r.camera, search_px=2.0, model_error_px=0.1)[0])
     kept, dropped = verified(cols, r.left, r.right, r.camera, min_t=5.0, search_px=2.0, model_error_px=0.1)
-    assert (len(kept["u"]), dropped) == (1, 0) and np.isnan(kept["llr"][0])
+    assert (len(kept["u"]), dropped) == (1, 0) and kept["llr"][0] == 0.0  # finite on the wire
 
 
 def test_an_image_of_another_size_is_refused_with_its_shape():

@@ -75,10 +75,11 @@ def _ssd(left, right, mean, el, v0, v1, u0, u1, a, s):
 
 
 @numba.njit(cache=True)
-def _box_statistics(left, right, u0, u1, v0, v1, alpha0, slant, search_px, step_px, sigma, model_error_px):
+def _box_statistics(left, right, u0, u1, v0, v1, alpha0, d_lo, d_hi, slant, search_px, step_px, sigma,
+                    model_error_px):
     """(n,) T of each box (rows v0 … v1 inclusive, columns u0 … u1 − 1): 0 where the box is untextured
     (its variance below the noise's: no evidence either way), NaN where a sample would leave the
-    right image."""
+    right image (the search's disparities span d_lo … d_hi, :func:`_search_span`)."""
     n = u0.shape[0]
     w = right.shape[1]
     out = np.full(n, np.nan)
@@ -107,9 +108,7 @@ def _box_statistics(left, right, u0, u1, v0, v1, alpha0, slant, search_px, step_
             out[i] = 0.0
             continue
         g2 /= npx
-        d_max = alpha0[i] + search_px  # the road hypothesis lowers d above the foot row
-        d_min = alpha0[i] - search_px - slant * rows
-        if u0[i] - d_max < 1 or u1[i] - 1 - d_min > w - 3:
+        if u0[i] - d_hi[i] < 1 or u1[i] - 1 - d_lo[i] > w - 3:
             continue  # a sample would leave the right image
         best = np.full(2, np.inf)
         for hyp in range(2):
@@ -137,7 +136,8 @@ def warm_up() -> None:
     """Compile (or load from numba's cache) the kernel before the first frame."""
     img = np.zeros((4, 8), np.float32)
     one = np.zeros(1, np.int64)
-    _box_statistics(img, img, one + 3, one + 4, one, one + 1, np.ones(1), 0.1, 0.5, 0.25, 1.0, 0.1)
+    _box_statistics(img, img, one + 3, one + 4, one, one + 1, np.ones(1), np.ones(1), np.ones(1), 0.1, 0.5, 0.25,
+                    1.0, 0.1)
 
 
 def box_statistics(left: np.ndarray, right: np.ndarray, cols: dict, camera: CameraModel, *,
@@ -159,11 +159,17 @@ def box_statistics(left: np.ndarray, right: np.ndarray, cols: dict, camera: Came
     slant = float(road_slant(camera))
     scale = pair_scale(left, right)
     sigma = _noise_sigma(left, camera, scale)
+    d_lo, d_hi = _search_span(alpha0, v1 - v0 + 1, slant, search_px)
     top, bottom = int(v0.min()), int(v1.max()) + 1
-    gl, gr = _blurred_around(left, right, scale, u0, u1, v0, v1, alpha0 - search_px - slant * (v1 - v0 + 1),
-                             alpha0 + search_px, top, bottom)
-    return _box_statistics(gl, gr, u0, u1, v0 - top, v1 - top, alpha0, slant, float(search_px), SEARCH_STEP_PX,
-                           sigma, float(model_error_px))
+    gl, gr = _blurred_around(left, right, scale, u0, u1, v0, v1, d_lo, d_hi, top, bottom)
+    return _box_statistics(gl, gr, u0, u1, v0 - top, v1 - top, alpha0, d_lo, d_hi, slant, float(search_px),
+                           SEARCH_STEP_PX, sigma, float(model_error_px))
+
+
+def _search_span(alpha0: np.ndarray, rows: np.ndarray, slant: float, search_px: float) -> tuple[np.ndarray, np.ndarray]:
+    """(lowest, highest) disparity either hypothesis samples a box at: α within ±search_px of the
+    foot's road disparity, the road hypothesis lowering it by the slant on every row above the foot."""
+    return alpha0 - search_px - slant * rows, alpha0 + search_px
 
 
 def _noise_sigma(left: np.ndarray, camera: CameraModel, scale: float | None) -> float:
@@ -178,7 +184,7 @@ def _noise_sigma(left: np.ndarray, camera: CameraModel, scale: float | None) -> 
     return max(1.0, estimate_noise_sigma(block)) if min(block.shape) >= 3 else 1.0
 
 
-def _blurred_around(left, right, scale, u0, u1, v0, v1, d_min, d_max, top: int, bottom: int):
+def _blurred_around(left, right, scale, u0, u1, v0, v1, d_lo, d_hi, top: int, bottom: int):
     """Grey, blurred float32 rows ``top`` … ``bottom`` − 1 of both images, exact wherever the boxes'
     tests read them (the left box and its gradient's neighbours, the right columns the search can
     sample), elsewhere unset: each box's crops are converted and blurred with a margin of the blur's
@@ -190,14 +196,13 @@ def _blurred_around(left, right, scale, u0, u1, v0, v1, d_min, d_max, top: int, 
     for i in range(len(u0)):
         r0, r1 = max(0, int(v0[i]) - m), min(h, int(v1[i]) + 1 + m)
         for img, dst, c0, c1 in ((left, gl, int(u0[i]) - 1, int(u1[i]) + 1),
-                                 (right, gr, int(np.floor(u0[i] - d_max[i])) - 2, int(np.ceil(u1[i] - d_min[i])) + 3)):
+                                 (right, gr, int(np.floor(u0[i] - d_hi[i])) - 2, int(np.ceil(u1[i] - d_lo[i])) + 3)):
             c0, c1 = max(0, c0), min(w, c1)
             if c1 <= c0:
                 continue
             a, b = max(0, c0 - m), min(w, c1 + m)
-            crop = to_grey(img[r0:r1, a:b], "image", scale).astype(np.float32)
-            if PRESMOOTH_SIGMA_PX > 0:
-                crop = cv2.GaussianBlur(crop, (0, 0), PRESMOOTH_SIGMA_PX)
+            crop = cv2.GaussianBlur(to_grey(img[r0:r1, a:b], "image", scale).astype(np.float32), (0, 0),
+                                    PRESMOOTH_SIGMA_PX)
             dst[v0[i] - top:v1[i] + 1 - top, c0:c1] = crop[v0[i] - r0:v1[i] + 1 - r0, c0 - a:c1 - a]
     return gl, gr
 

@@ -58,14 +58,15 @@ class FphtConfig(BaseModel):
     min_sgm_valid_share: float = Field(0.5, ge=0, le=1,
                                        description="obstacle points need SGM values on this share of the patch")
     gamma: float = Field(
-        16.0, ge=-1000.0, le=10000.0,
+        12.0, ge=-1000.0, le=10000.0,
         description="decision threshold on T = (SSD_f - SSD_o)/σ_r²; obstacle where T > gamma. The working "
-                    "point is chosen with the fusion, by the figure Table I reports: of γ = 9, 16, 25, 40, 80, 160 "
-                    "and the fusion settings tried on 40 held-out rendered frames (2048×1024, train split, seeds "
-                    "4242 and 4343; `python -m services.fusion.tune --data data/tune2048 --split train`), never "
-                    "the test split, γ = 16 gives the best Fusion-Prob at ≤ 0.5 FP per frame (39.7 %, as γ = 9 at "
-                    "more FPHT work). FPHT alone is then at 44.8 % detection and 1.70 FP per frame there; its own "
-                    "≤ 0.5 FP point is γ = 160 (17.2 %; `python -m services.fpht.tune`, services/fpht/MODEL.md §8)")
+                    "point is chosen with the fusion, by the figure Table I reports, on held-out rendered "
+                    "frames only (`python -m services.fusion.tune --gammas 9,12,16,25`, data/tune2048: 40 "
+                    "train-split frames, and data/valB2048: 12 style-B frames), never the test split: with the "
+                    "visibility rules of services/fpht/MODEL.md §6b, γ = 9 … 25 give the same Fusion-Prob at "
+                    "≤ 0.5 FP per frame (53.4 % and 59.1 %); of those γ = 12 has FPHT's best detection out of "
+                    "style (59.1 % at 0.42 FP per frame against 54.5 % at γ = 16) at fewer FPs than γ = 9 "
+                    "(data/tune2048: 53.4 % at 0.65 against 0.70)")
     gamma_far: float | None = Field(
         4.0, ge=-1000.0, le=10000.0,
         description="γ a far-band patch (input resolution, road beyond split_m) needs to be a point, where "
@@ -91,6 +92,14 @@ class FphtConfig(BaseModel):
                                                                 "share are untestable")
     tall_occluders_only: bool = Field(True, description="only surfaces taller than max_obstacle_height_m hide "
                                                         "road (visibility.tall_surface_mask)")
+    # on data/tune2048 at γ = 16 FPHT 51.7 % at 1.18 FP per frame -> 51.7 % at 1.00, data/valB2048
+    # 54.5 % at 0.92 -> 54.5 % at 0.58 (services/fpht/MODEL.md §6b; 1.0 px: 1.02 and 0.58)
+    nearer_occluders: bool = Field(True, description="an obstacle point is also untestable where, as road, it would "
+                                                     "be hidden behind a surface of any height right of it that is "
+                                                     "nearer than its own obstacle plane "
+                                                     "(visibility.hidden_behind_nearer)")
+    nearer_margin_px: float = Field(0.5, ge=0, le=64, description="'nearer': SGM d > α_o + this + nearer_margin_rel·α_o")
+    nearer_margin_rel: float = Field(0.05, ge=0, le=1)
     visibility_tol_px: float = Field(0.5, ge=0, le=64, description="disparity margin of the visibility test, px")
     skip_tall_share: float | None = Field(
         0.5, ge=0, le=1,
@@ -130,6 +139,12 @@ class FphtConfig(BaseModel):
     drop_tall_surfaces: bool = Field(True, description="drop stixels on surfaces SGM sees rising higher than "
                                                        "max_obstacle_height_m (cars, walls, posts; "
                                                        "detector.on_tall_surface)")
+    # with nearer_occluders, on data/tune2048 at γ = 16 FPHT 1.00 -> 0.62 FP per frame, data/valB2048
+    # 0.58 -> 0.42, the same detection (services/fpht/MODEL.md §6)
+    tall_counts_nearer: bool = Field(True, description="the tall-surface test also counts SGM pixels nearer than the "
+                                                       "stixel in the rows it reads: a stixel beneath a nearer "
+                                                       "surface (a car's body above its wheel or sill) is that "
+                                                       "surface's lower part or the road under it")
     far_range_limit: bool = Field(True, description="in the far band, SGM values at the road's disparity of its last "
                                                     "row or more always occlude, and obstacle points nearer than "
                                                     "that are the near band's (bands.detect_bands)")

@@ -20,7 +20,7 @@ from services.fpht import kernels
 from services.fpht.clusters import label_clusters
 from services.fpht.config import FphtConfig
 from services.fpht.hypotheses import Grid, PatchStats, integral_sums, make_grid, patch_statistics, prepare
-from services.fpht.visibility import hidden_share, tall_share, tall_surface_mask
+from services.fpht.visibility import hidden_behind_nearer, hidden_share, tall_share, tall_surface_mask
 from services.stereo.sgm import pair_to_grey, resize_to
 
 
@@ -233,7 +233,7 @@ def fit_to_disparity(u: np.ndarray, width: np.ndarray, v_top: np.ndarray, v_bot:
 
 def on_tall_surface(u: np.ndarray, width: np.ndarray, v_bot: np.ndarray, disp: np.ndarray, disparity: np.ndarray,
                     camera: CameraModel, max_height_m: float, tol_px: float, tol_rel: float,
-                    reach_px: int = 0, compiled: bool = True) -> np.ndarray:
+                    reach_px: int = 0, compiled: bool = True, nearer: bool = False) -> np.ndarray:
     """(n,) bool: stixels whose surface SGM sees rising higher than ``max_height_m`` above their foot.
 
     Lost cargo is at most max_height_m tall. A vertical surface that SGM still finds at the
@@ -252,7 +252,7 @@ def on_tall_surface(u: np.ndarray, width: np.ndarray, v_bot: np.ndarray, disp: n
     if compiled:
         return kernels.tall_boxes(np.asarray(u, np.int64), np.asarray(width, np.int64), np.asarray(v_bot, np.int64),
                                   np.ascontiguousarray(disp, np.float32), np.ascontiguousarray(disparity, np.float32),
-                                  rows_per_px, tol_px, tol_rel, int(reach_px))
+                                  rows_per_px, tol_px, tol_rel, int(reach_px), nearer)
     tall = np.zeros(len(u), bool)
     w_img = disparity.shape[1]
     for i in range(len(u)):
@@ -265,7 +265,9 @@ def on_tall_surface(u: np.ndarray, width: np.ndarray, v_bot: np.ndarray, disp: n
         n = min(int(width[i]), b - a)
         if n < 1:
             continue
-        agree = np.abs(disparity[v0:v1, a:b] - d) <= np.float32(tol_px) + np.float32(tol_rel) * d
+        e = disparity[v0:v1, a:b] - d
+        tol = np.float32(tol_px) + np.float32(tol_rel) * d
+        agree = (np.abs(e) <= tol) | (nearer & (e > tol))
         window = np.convolve(agree.sum(axis=0), np.ones(n, np.int64), mode="valid")  # every width-wide window
         tall[i] = bool(2 * window.max() >= n * (v1 - v0))  # agreeing on half its pixels
     return tall
@@ -336,7 +338,7 @@ def _checked_against_sgm(g: dict, disparity: np.ndarray, camera: CameraModel, cf
     if cfg.drop_tall_surfaces:
         keep = ~on_tall_surface(g["u"], g["width"], g["v_bottom"], g["disparity"], disparity, camera,
                                 cfg.max_obstacle_height_m, cfg.fit_tol_px, cfg.fit_tol_rel, cfg.tall_surface_reach_px,
-                                cfg.compiled)
+                                cfg.compiled, cfg.tall_counts_nearer)
         g = {k: v[keep] for k, v in g.items()}
     return g
 
@@ -448,6 +450,20 @@ def detect_grid(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, came
             hidden = hidden_share(disparity, road_d, grid, cfg.visibility_tol_px, occluder)
         untestable = stats.valid & (hidden > cfg.max_hidden_share)
         points &= ~untestable
+        if cfg.nearer_occluders and points.any():
+            # any surface nearer than a point's own obstacle plane occludes it (visibility.hidden_behind_nearer)
+            pi, pj = np.nonzero(points)
+            args = (cfg.visibility_tol_px, cfg.nearer_margin_px, cfg.nearer_margin_rel)
+            if cfg.compiled:
+                behind = kernels.hidden_behind_nearer(
+                    np.ascontiguousarray(disparity, np.float32), road_d.astype(np.float32),
+                    grid.v_s.astype(np.int64), grid.u_s.astype(np.int64), grid.size, args[0], pi.astype(np.int64),
+                    pj.astype(np.int64), stats.alpha_o[pi, pj].astype(np.float32), *args[1:])
+            else:
+                behind = hidden_behind_nearer(disparity, road_d, grid, pi, pj, stats.alpha_o[pi, pj], *args)
+            hid = behind > cfg.max_hidden_share
+            untestable[pi[hid], pj[hid]] = True
+            points[pi[hid], pj[hid]] = False
     cols = stixels_from_points(points, stats, grid, camera, cfg, disparity.shape, disparity)
     diag = Diagnostics(patches=int(grid.shape[0] * grid.shape[1]), tested=int(stats.valid.sum()), on_tall=int(skip.sum()),
                        untestable=int(untestable.sum()), nearer=int(nearer.sum()), points=int(points.sum()),

@@ -462,7 +462,7 @@ def fit_boxes(u, width, v_top, v_bot, disp, disparity, tol_px, tol_rel, min_shar
 
 
 @numba.njit(cache=True)
-def tall_boxes(u, width, v_bot, disp, disparity, rows_per_px, tol_px, tol_rel, reach_px):
+def tall_boxes(u, width, v_bot, disp, disparity, rows_per_px, tol_px, tol_rel, reach_px, nearer=False):
     """detector.on_tall_surface per stixel: (n,) bool. rows_per_px = fy · max_height_m / (fx·B)."""
     n = u.shape[0]
     w_img = disparity.shape[1]
@@ -485,7 +485,8 @@ def tall_boxes(u, width, v_bot, disp, disparity, rows_per_px, tol_px, tol_rel, r
         for c in range(a, b):
             k = 0
             for r in range(v0, v1):
-                if abs(np.float32(disparity[r, c] - d)) <= tol:
+                e = np.float32(disparity[r, c] - d)
+                if abs(e) <= tol or (nearer and e > tol):
                     k += 1
             counts[c - a] = k
         s = 0
@@ -544,6 +545,45 @@ def cluster_labels(points, disparity, tol_px, tol_rel):
     return out
 
 
+@numba.njit(cache=True)
+def hidden_behind_nearer(disparity, road_d, v_s, u_s, P, tol_px, pi, pj, alpha, margin_px, margin_rel):
+    """visibility.hidden_behind_nearer, the same float32 steps: (n,) float64 for the patches
+    (pi[k], pj[k]) with obstacle disparities alpha[k]. Each row is scanned rightwards from the
+    patch only as far as a pixel could still cover one of its pixels (u' − d(u') ≥ u' − max d)."""
+    h, w = disparity.shape
+    n = pi.shape[0]
+    out = np.zeros(n, np.float64)
+    tol = np.float32(tol_px)
+    d_max = np.float32(disparity.max()) if disparity.size else np.float32(0.0)
+    for k in range(n):
+        i, j = pi[k], pj[k]
+        a = np.float32(alpha[k])
+        lim = np.float32(a + np.float32(margin_px) + np.float32(margin_rel) * a)
+        right = u_s[j] + P
+        s = 0.0
+        for p in range(P):
+            r = v_s[i] + p
+            if r >= h:
+                continue
+            # beyond this column no pixel (u' - d(u') >= u' - d_max) can reach the patch's last pixel
+            stop = np.float32(right) - road_d[r] + d_max + np.float32(1.0)
+            o = np.float32(np.inf)
+            for u in range(right, w):
+                if np.float32(u) >= stop or np.float32(u) - d_max >= o:
+                    break
+                d = disparity[r, u]
+                if d > lim:
+                    x = np.float32(np.float32(u) - d)
+                    if x < o:
+                        o = x
+            if not math.isfinite(o):
+                continue
+            fh = math.floor(np.float64(np.float32(np.float32(o + tol) + road_d[r])) - np.float64(u_s[j])) + 1.0
+            s += P - min(max(fh, 0.0), float(P))
+        out[k] = s / float(P * P)
+    return out
+
+
 def warm_up() -> None:
     """Compile (or load from numba's cache) every kernel with the argument types FPHT passes, on
     tiny inputs: a process calls this at start so that its first frame is not the one that waits
@@ -560,5 +600,8 @@ def warm_up() -> None:
     disparity_sums(img, v_s, u_s, P)
     one = np.zeros(1, np.int64)
     fit_boxes(one, one + 1, one, one, np.zeros(1, np.float32), img, 0.5, 0.02, 0.2, -1.0)
-    tall_boxes(one, one + 1, one, np.zeros(1, np.float32), img, 1.0, 0.5, 0.02, 8)
+    tall_boxes(one, one + 1, one, np.zeros(1, np.float32), img, 1.0, 0.5, 0.02, 8, True)
+    hidden_behind_nearer(img, np.zeros(2 * P, np.float32), v_s, u_s, P, 0.5, np.zeros(1, np.int64),
+                         np.zeros(1, np.int64), np.zeros(1, np.float32), 0.5, 0.05)
     cluster_labels(np.zeros((1, 1), np.bool_), np.zeros((1, 1), np.float32), 1.5, 0.1)
+

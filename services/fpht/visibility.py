@@ -89,3 +89,41 @@ def hidden_share(disparity: np.ndarray, road_d: np.ndarray, grid: Grid, tol_px: 
     first_hidden = np.floor(occ + tol_px + rd - grid.u_s[None, None, :]) + 1
     hidden = P - np.clip(np.where(np.isfinite(first_hidden), first_hidden, P), 0, P)
     return hidden.sum(axis=1) / float(P * P)
+
+
+def hidden_behind_nearer(disparity: np.ndarray, road_d: np.ndarray, grid: Grid, pi: np.ndarray, pj: np.ndarray,
+                         alpha: np.ndarray, tol_px: float, margin_px: float, margin_rel: float) -> np.ndarray:
+    """(n,): for the patches (pi[k], pj[k]) whose obstacle plane has disparity alpha[k], the share
+    of pixels that, as road, would be hidden behind a surface right of the patch that is *nearer
+    than that plane* (SGM d > alpha + margin_px + margin_rel·alpha), of any height.
+
+    A low surface hides road as a car does, but letting every SGM pixel occlude (the tall-only
+    rule's alternative) makes an obstacle hide its own left part: its right part is nearer than
+    the road behind its left part. A surface nearer than the patch's own obstacle plane is
+    another surface, so the patch's point stands on road the right camera sees beside it, or on
+    nothing at all: an obstacle point there decides nothing.
+
+    Example: a surface at disparity 12 from column 20 on, in front of a road at disparity 4; a
+    point at 16…23 on it (alpha 12) hides nothing, a road patch left of it with an obstacle plane
+    at 6 is mostly hidden:
+        >>> d = np.full((8, 40), 4.0, np.float32); d[:, 20:30] = 12.0
+        >>> grid = Grid(v_s=np.array([0]), u_s=np.array([12, 16]), size=8)
+        >>> hidden_behind_nearer(d, np.full(8, 4.0, np.float32), grid, np.array([0, 0]), np.array([0, 1]),
+        ...                      np.array([6.0, 12.0], np.float32), 0.5, 0.5, 0.05).round(3).tolist()
+        [0.875, 0.0]
+    """
+    d = np.asarray(disparity, np.float32)
+    w = d.shape[1]
+    P = grid.size
+    a = np.asarray(alpha, np.float32)
+    lim = a + np.float32(margin_px) + np.float32(margin_rel) * a
+    cols = np.arange(w, dtype=np.float32)
+    out = np.zeros(len(pi), np.float64)
+    for k, (i, j) in enumerate(zip(pi, pj)):
+        rows = np.arange(grid.v_s[i], min(grid.v_s[i] + P, d.shape[0]))
+        right = int(grid.u_s[j]) + P
+        seg = d[rows, right:]
+        occ = np.where(seg > lim[k], cols[right:] - seg, np.float32(np.inf)).min(axis=1, initial=np.inf)
+        first = np.floor(occ + np.float32(tol_px) + np.asarray(road_d, np.float32)[rows] - grid.u_s[j]) + 1
+        out[k] = (P - np.clip(np.where(np.isfinite(first), first, P), 0, P)).sum() / float(P * P)
+    return out

@@ -114,9 +114,27 @@ def test_stixel_fit_and_tall_test_compiled_equal_numpy(box, seed):
             assert np.array_equal(a, b)
     assert (ref[1] != width).any() and (ref[0] != u).any()  # some stixels were fitted
     for reach in (0, 8):
-        ref = on_tall_surface(u, width, v_bot, d, disp, cam, 0.6, 0.5, 0.02, reach, compiled=False)
-        got = on_tall_surface(u, width, v_bot, d, disp, cam, 0.6, 0.5, 0.02, reach, compiled=True)
-        assert np.array_equal(got, ref) and ref.any() and not ref.all()
+        for nearer in (False, True):
+            ref = on_tall_surface(u, width, v_bot, d, disp, cam, 0.6, 0.5, 0.02, reach, compiled=False, nearer=nearer)
+            got = on_tall_surface(u, width, v_bot, d, disp, cam, 0.6, 0.5, 0.02, reach, compiled=True, nearer=nearer)
+            assert np.array_equal(got, ref) and ref.any() and not ref.all()
+
+
+def test_hidden_behind_nearer_compiled_equal_numpy(box):
+    from services.fpht.visibility import hidden_behind_nearer
+
+    _, _, disp, cam, grid = box
+    road_d = np.maximum(road_disparity(np.arange(disp.shape[0]), cam), 0.0).astype(np.float32)
+    rng = np.random.default_rng(0)
+    pi = rng.integers(0, len(grid.v_s), 400)
+    pj = rng.integers(0, len(grid.u_s), 400)
+    # obstacle planes at the road's disparity of the patch row, and some nearer or farther
+    alpha = (road_d[grid.v_s[pi]] + rng.choice([-2.0, 0.0, 3.0], 400)).astype(np.float32)
+    ref = hidden_behind_nearer(disp, road_d, grid, pi, pj, alpha, 0.5, 0.5, 0.05)
+    got = kernels.hidden_behind_nearer(disp, road_d, grid.v_s.astype(np.int64), grid.u_s.astype(np.int64),
+                                       grid.size, 0.5, pi.astype(np.int64), pj.astype(np.int64), alpha, 0.5, 0.05)
+    assert np.array_equal(got, ref)
+    assert (ref > 0).any() and (ref == 0).any()
 
 
 def test_detect_grid_compiled_equal_numpy(box):

@@ -16,9 +16,9 @@ from tests.fpht import scenes
 
 pytestmark = pytest.mark.slow
 
-# The default γ (16; 4 per far-band point, with the clusters decided by their sum of T) was chosen
+# The default γ (12; 4 per far-band point, with the clusters decided by their sum of T) was chosen
 # with the fusion on held-out frames (FphtConfig.gamma); a 5 cm box at 20 m scores T ≈ 20–40, so the
-# box is looked for at γ = 16 in both bands. The things that must not be obstacles are checked at that point and at the defaults.
+# box is looked for at γ = 16 in both bands, stricter than the default. The things that must not be obstacles are checked at that point and at the defaults.
 SENSITIVE = dict(gamma=16.0, gamma_far=16.0)
 
 
@@ -123,9 +123,8 @@ def test_road_a_parked_car_hides_is_counted_untestable(gamma):
 
 
 @pytest.mark.xfail(strict=True, reason="known: stixels beside the car remain: a column on the road left of its "
-                                       "receding side (strong T, above the rows the tall-surface test reads), "
-                                       "one under it, and two weak ones at a lane marking's end (services/fpht/"
-                                       "MODEL.md §6c)")
+                                       "receding side (strong T, above the rows the tall-surface test reads) "
+                                       "and one under it (services/fpht/MODEL.md §6c)")
 def test_nothing_beside_a_parked_car_is_an_obstacle():
     assert run("car")[3].n_fp == 0
 

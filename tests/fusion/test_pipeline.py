@@ -12,6 +12,7 @@ from services.common.geometry import LAF_CAMERA_2048
 from services.eval.metric import ignore_band_px, match_frame
 from services.fpht.config import FphtConfig
 from services.fpht.step import fpht_step
+from services.fusion.config import FusionConfig
 from services.fusion.detect_command import detection_document
 from services.fusion.pipeline import METHODS, Pipeline
 from services.stereo.config import StereoConfig
@@ -73,7 +74,9 @@ def test_every_method_in_input_pixels_at_any_processing_width(scene, processing_
     assert len(cands["u"]) == len(res.methods["fusion-or"]["u"])
     assert np.all((cands["confidence"] >= 0) & (cands["confidence"] <= 1))
     kept = res.methods["fusion-prob"]
-    assert np.all(kept["confidence"] >= 0.7) and len(kept["u"]) == int((cands["confidence"] >= 0.7).sum())
+    thr = FusionConfig().p_thresh  # the pipeline's default fusion config
+    assert len(kept["u"]) > 0
+    assert np.all(kept["confidence"] >= thr) and len(kept["u"]) == int((cands["confidence"] >= thr).sum())
     # the methods are the published messages' stixels
     assert res.methods["uon"]["u"].tolist() == res.stixels["uon"].u.tolist()
     assert res.methods["fusion-prob"]["u"].tolist() == res.stixels["fusion"].u.tolist()
@@ -100,7 +103,7 @@ def test_detection_document_matches_the_published_layout(scene):
     s = doc["stixels"][0]
     assert list(s) == ["u", "width", "v_top", "v_bottom", "disparity", "distance_m", "height_m", "confidence",
                        "p_uon", "p_fpht", "p_disp", "channels"]
-    assert all(st["confidence"] >= 0.7 for st in doc["stixels"])
+    assert all(st["confidence"] >= FusionConfig().p_thresh for st in doc["stixels"])
     assert set(s["channels"]) <= {"uon", "fpht"} and s["channels"]
     near = [st["distance_m"] for st in doc["stixels"] if st["distance_m"] is not None]
     assert near and min(abs(d - 12.0) for d in near) < 1.5

@@ -453,14 +453,15 @@ def detect_grid(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, came
         if cfg.nearer_occluders and points.any():
             # any surface nearer than a point's own obstacle plane occludes it (visibility.hidden_behind_nearer)
             pi, pj = np.nonzero(points)
-            args = (cfg.visibility_tol_px, cfg.nearer_margin_px, cfg.nearer_margin_rel)
+            alpha = stats.alpha_o[pi, pj].astype(np.float32)
             if cfg.compiled:
                 behind = kernels.hidden_behind_nearer(
                     np.ascontiguousarray(disparity, np.float32), road_d.astype(np.float32),
-                    grid.v_s.astype(np.int64), grid.u_s.astype(np.int64), grid.size, args[0], pi.astype(np.int64),
-                    pj.astype(np.int64), stats.alpha_o[pi, pj].astype(np.float32), *args[1:])
+                    grid.v_s.astype(np.int64), grid.u_s.astype(np.int64), grid.size, cfg.visibility_tol_px,
+                    pi.astype(np.int64), pj.astype(np.int64), alpha, cfg.nearer_margin_px, cfg.nearer_margin_rel)
             else:
-                behind = hidden_behind_nearer(disparity, road_d, grid, pi, pj, stats.alpha_o[pi, pj], *args)
+                behind = hidden_behind_nearer(disparity, road_d, grid, pi, pj, alpha, cfg.visibility_tol_px,
+                                              cfg.nearer_margin_px, cfg.nearer_margin_rel)
             hid = behind > cfg.max_hidden_share
             untestable[pi[hid], pj[hid]] = True
             points[pi[hid], pj[hid]] = False

@@ -328,6 +328,16 @@ def tall_surface_mask(disparity, up_per_px, tol_px, tol_rel, near_px=np.inf):
     return out
 
 
+@numba.njit(cache=True, inline="always")
+def _hidden_pixels(o, tol, rd, u0, P):
+    """Of a patch row's P pixels from column u0, how many are hidden (as road of disparity rd) by a
+    nearest right-hand occluder reaching o = min(u' - d(u')) (inf: none); visibility's formula."""
+    fh = math.floor(np.float64(np.float32(np.float32(o + tol) + rd)) - np.float64(u0)) + 1.0
+    if not math.isfinite(fh):
+        fh = float(P)
+    return P - min(max(fh, 0.0), float(P))
+
+
 @numba.njit(cache=True)
 def hidden_share(disparity, road_d, v_s, u_s, P, tol_px, occluder):
     """visibility.hidden_share on the grid's rows only, the same float32 steps: (Gi, Gj) float64.
@@ -355,11 +365,7 @@ def hidden_share(disparity, road_d, v_s, u_s, P, tol_px, occluder):
             s = 0.0
             for p in range(P):
                 r = v_s[i] + p
-                o = occ[r - r0, j]
-                fh = math.floor(np.float64(np.float32(np.float32(o + tol) + road_d[r])) - np.float64(u_s[j])) + 1.0
-                if not math.isfinite(fh):
-                    fh = float(P)
-                s += P - min(max(fh, 0.0), float(P))
+                s += _hidden_pixels(occ[r - r0, j], tol, road_d[r], u_s[j], P)
             out[i, j] = s / float(P * P)
     return out
 
@@ -576,10 +582,7 @@ def hidden_behind_nearer(disparity, road_d, v_s, u_s, P, tol_px, pi, pj, alpha, 
                     x = np.float32(np.float32(u) - d)
                     if x < o:
                         o = x
-            if not math.isfinite(o):
-                continue
-            fh = math.floor(np.float64(np.float32(np.float32(o + tol) + road_d[r])) - np.float64(u_s[j])) + 1.0
-            s += P - min(max(fh, 0.0), float(P))
+            s += _hidden_pixels(o, tol, road_d[r], u_s[j], P)
         out[k] = s / float(P * P)
     return out
 

@@ -85,10 +85,15 @@ def hidden_share(disparity: np.ndarray, road_d: np.ndarray, grid: Grid, tol_px: 
     rows = grid.v_s[:, None] + np.arange(P)[None, :]  # (Gi, P)
     occ = nearest_right(disparity, occluder)[rows][:, :, np.minimum(grid.u_s + P, disparity.shape[1])]  # (Gi, P, Gj)
     rd = np.asarray(road_d, np.float32)[rows][:, :, None]
-    # pixel u_s + q is hidden where q > occ + tol + rd − u_s; count the q of 0 … P − 1 that are
-    first_hidden = np.floor(occ + tol_px + rd - grid.u_s[None, None, :]) + 1
-    hidden = P - np.clip(np.where(np.isfinite(first_hidden), first_hidden, P), 0, P)
-    return hidden.sum(axis=1) / float(P * P)
+    return _hidden_pixels(occ, tol_px, rd, grid.u_s[None, None, :], P).sum(axis=1) / float(P * P)
+
+
+def _hidden_pixels(occ, tol_px: float, rd, u0, P: int):
+    """Of a patch row's P pixels from column u0, how many are hidden as road of disparity rd behind
+    a nearest right-hand occluder reaching occ = min(u' − d(u')) (inf: none), elementwise: pixel
+    u0 + q is hidden where q > occ + tol + rd − u0."""
+    first_hidden = np.floor(occ + tol_px + rd - u0) + 1
+    return P - np.clip(np.where(np.isfinite(first_hidden), first_hidden, P), 0, P)
 
 
 def hidden_behind_nearer(disparity: np.ndarray, road_d: np.ndarray, grid: Grid, pi: np.ndarray, pj: np.ndarray,
@@ -117,6 +122,7 @@ def hidden_behind_nearer(disparity: np.ndarray, road_d: np.ndarray, grid: Grid, 
     P = grid.size
     a = np.asarray(alpha, np.float32)
     lim = a + np.float32(margin_px) + np.float32(margin_rel) * a
+    rd = np.asarray(road_d, np.float32)
     cols = np.arange(w, dtype=np.float32)
     out = np.zeros(len(pi), np.float64)
     for k, (i, j) in enumerate(zip(pi, pj)):
@@ -124,6 +130,5 @@ def hidden_behind_nearer(disparity: np.ndarray, road_d: np.ndarray, grid: Grid, 
         right = int(grid.u_s[j]) + P
         seg = d[rows, right:]
         occ = np.where(seg > lim[k], cols[right:] - seg, np.float32(np.inf)).min(axis=1, initial=np.inf)
-        first = np.floor(occ + np.float32(tol_px) + np.asarray(road_d, np.float32)[rows] - grid.u_s[j]) + 1
-        out[k] = (P - np.clip(np.where(np.isfinite(first), first, P), 0, P)).sum() / float(P * P)
+        out[k] = _hidden_pixels(occ, tol_px, rd[rows], grid.u_s[j], P).sum() / float(P * P)
     return out

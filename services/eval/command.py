@@ -199,6 +199,7 @@ def run(args: argparse.Namespace) -> int:
     with contextlib.ExitStack() as stack:
         sink = None
         if args.stixels_out:
+            pathlib.Path(args.stixels_out).parent.mkdir(parents=True, exist_ok=True)
             out = stack.enter_context(open(args.stixels_out, "w"))
             sink = lambda rec: out.write(json.dumps(rec, allow_nan=True) + "\n")  # noqa: E731 - inf distances stay inf
         bar = stack.enter_context(tqdm(total=total, desc="eval", unit="frame", disable=args.no_progress,

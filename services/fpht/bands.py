@@ -88,5 +88,5 @@ def _drop_tall(cols: dict[str, np.ndarray], disparity: np.ndarray, camera: Camer
     w = np.maximum(np.minimum(p["width"], disparity.shape[1] - p["u"]), 1)
     tall = on_tall_surface(p["u"], w, np.minimum(p["v_bottom"], disparity.shape[0] - 1), p["disparity"],
                            disparity, camera, cfg.max_obstacle_height_m, cfg.fit_tol_px, cfg.fit_tol_rel,
-                           cfg.tall_surface_reach_px, cfg.compiled, cfg.tall_counts_nearer)
+                           cfg.tall_surface_reach_px, cfg.compiled, cfg.tall_counts_nearer, cfg.tall_min_valid_share)
     return select(cols, ~tall)

@@ -145,6 +145,13 @@ class FphtConfig(BaseModel):
                                                        "stixel in the rows it reads: a stixel beneath a nearer "
                                                        "surface (a car's body above its wheel or sill) is that "
                                                        "surface's lower part or the road under it")
+    # on data/tune2048 at γ = 12 FPHT 0.45 -> 0.40 FP per frame, data/valB2048 unchanged, the same
+    # detection (services/fpht/MODEL.md §6)
+    tall_min_valid_share: float | None = Field(0.3, ge=0, le=1,
+                                               description="the tall-surface test also counts a window where SGM "
+                                                           "has values on at least this share of the pixels and "
+                                                           "half of those agree (SGM has none on a car's untextured "
+                                                           "body); None: half of all its pixels must agree")
     far_range_limit: bool = Field(True, description="in the far band, SGM values at the road's disparity of its last "
                                                     "row or more always occlude, and obstacle points nearer than "
                                                     "that are the near band's (bands.detect_bands)")

@@ -233,7 +233,8 @@ def fit_to_disparity(u: np.ndarray, width: np.ndarray, v_top: np.ndarray, v_bot:
 
 def on_tall_surface(u: np.ndarray, width: np.ndarray, v_bot: np.ndarray, disp: np.ndarray, disparity: np.ndarray,
                     camera: CameraModel, max_height_m: float, tol_px: float, tol_rel: float,
-                    reach_px: int = 0, compiled: bool = True, nearer: bool = False) -> np.ndarray:
+                    reach_px: int = 0, compiled: bool = True, nearer: bool = False,
+                    min_valid_share: float | None = None) -> np.ndarray:
     """(n,) bool: stixels whose surface SGM sees rising higher than ``max_height_m`` above their foot.
 
     Lost cargo is at most max_height_m tall. A vertical surface that SGM still finds at the
@@ -247,12 +248,18 @@ def on_tall_surface(u: np.ndarray, width: np.ndarray, v_bot: np.ndarray, disp: n
     carries the texture), so patch tests fatten the car by up to a patch onto the road beside
     it, where the rows above are not the car. ``compiled``: the numba loop
     (services.fpht.kernels.tall_boxes), the same result.
+
+    ``min_valid_share``: a window in which SGM has values on at least this share of the pixels
+    also counts when half of *those* agree. SGM has no values on the untextured body of a car,
+    and the pixels it has say what is there; open road above a piece of cargo is textured and
+    farther than the cargo.
     """
     rows_per_px = camera.fy * max_height_m / (camera.fx * camera.baseline_m)  # rows of max_height_m per px of d
     if compiled:
         return kernels.tall_boxes(np.asarray(u, np.int64), np.asarray(width, np.int64), np.asarray(v_bot, np.int64),
                                   np.ascontiguousarray(disp, np.float32), np.ascontiguousarray(disparity, np.float32),
-                                  rows_per_px, tol_px, tol_rel, int(reach_px), nearer)
+                                  rows_per_px, tol_px, tol_rel, int(reach_px), nearer,
+                                  -1.0 if min_valid_share is None else float(min_valid_share))
     tall = np.zeros(len(u), bool)
     w_img = disparity.shape[1]
     for i in range(len(u)):
@@ -265,11 +272,18 @@ def on_tall_surface(u: np.ndarray, width: np.ndarray, v_bot: np.ndarray, disp: n
         n = min(int(width[i]), b - a)
         if n < 1:
             continue
-        e = disparity[v0:v1, a:b] - d
+        win = disparity[v0:v1, a:b]
+        e = win - d
         tol = np.float32(tol_px) + np.float32(tol_rel) * d
         agree = (np.abs(e) <= tol) | (nearer & (e > tol))
-        window = np.convolve(agree.sum(axis=0), np.ones(n, np.int64), mode="valid")  # every width-wide window
-        tall[i] = bool(2 * window.max() >= n * (v1 - v0))  # agreeing on half its pixels
+        ones = np.ones(n, np.int64)
+        agreeing = np.convolve(agree.sum(axis=0), ones, mode="valid")  # every width-wide window
+        total = n * (v1 - v0)
+        hit = 2 * agreeing >= total  # agreeing on half its pixels
+        if min_valid_share is not None:
+            valid = np.convolve((win > 0).sum(axis=0), ones, mode="valid")
+            hit |= (valid > 0) & (valid >= min_valid_share * total) & (2 * agreeing >= valid)
+        tall[i] = bool(hit.any())
     return tall
 
 
@@ -338,7 +352,7 @@ def _checked_against_sgm(g: dict, disparity: np.ndarray, camera: CameraModel, cf
     if cfg.drop_tall_surfaces:
         keep = ~on_tall_surface(g["u"], g["width"], g["v_bottom"], g["disparity"], disparity, camera,
                                 cfg.max_obstacle_height_m, cfg.fit_tol_px, cfg.fit_tol_rel, cfg.tall_surface_reach_px,
-                                cfg.compiled, cfg.tall_counts_nearer)
+                                cfg.compiled, cfg.tall_counts_nearer, cfg.tall_min_valid_share)
         g = {k: v[keep] for k, v in g.items()}
     return g
 

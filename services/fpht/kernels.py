@@ -468,8 +468,10 @@ def fit_boxes(u, width, v_top, v_bot, disp, disparity, tol_px, tol_rel, min_shar
 
 
 @numba.njit(cache=True)
-def tall_boxes(u, width, v_bot, disp, disparity, rows_per_px, tol_px, tol_rel, reach_px, nearer=False):
-    """detector.on_tall_surface per stixel: (n,) bool. rows_per_px = fy · max_height_m / (fx·B)."""
+def tall_boxes(u, width, v_bot, disp, disparity, rows_per_px, tol_px, tol_rel, reach_px, nearer=False,
+               min_valid=-1.0):
+    """detector.on_tall_surface per stixel: (n,) bool. rows_per_px = fy · max_height_m / (fx·B);
+    min_valid < 0: no valid-share rule (min_valid_share None)."""
     n = u.shape[0]
     w_img = disparity.shape[1]
     out = np.zeros(n, np.bool_)
@@ -487,22 +489,35 @@ def tall_boxes(u, width, v_bot, disp, disparity, rows_per_px, tol_px, tol_rel, r
         if m < 1:
             continue
         tol = np.float32(ta + np.float32(tr * d))
-        counts = np.zeros(b - a, np.int64)
+        agreeing = np.zeros(b - a, np.int64)
+        valid = np.zeros(b - a, np.int64)
         for c in range(a, b):
             k = 0
+            q = 0
             for r in range(v0, v1):
-                e = np.float32(disparity[r, c] - d)
+                x = disparity[r, c]
+                e = np.float32(x - d)
                 if abs(e) <= tol or (nearer and e > tol):
                     k += 1
-            counts[c - a] = k
+                if x > 0:
+                    q += 1
+            agreeing[c - a] = k
+            valid[c - a] = q
+        total = m * (v1 - v0)
         s = 0
-        for c in range(m):
-            s += counts[c]
-        best = s
-        for c in range(m, b - a):
-            s += counts[c] - counts[c - m]
-            best = max(best, s)
-        out[i] = 2 * best >= m * (v1 - v0)  # some width-wide window agrees on half its pixels
+        t = 0
+        hit = False
+        for c in range(b - a):  # every width-wide window: half its pixels agree, or half its valid ones
+            s += agreeing[c]
+            t += valid[c]
+            if c >= m:
+                s -= agreeing[c - m]
+                t -= valid[c - m]
+            if c >= m - 1:
+                if 2 * s >= total or (min_valid >= 0 and t > 0 and t >= min_valid * total and 2 * s >= t):
+                    hit = True
+                    break
+        out[i] = hit
     return out
 
 
@@ -603,7 +618,7 @@ def warm_up() -> None:
     disparity_sums(img, v_s, u_s, P)
     one = np.zeros(1, np.int64)
     fit_boxes(one, one + 1, one, one, np.zeros(1, np.float32), img, 0.5, 0.02, 0.2, -1.0)
-    tall_boxes(one, one + 1, one, np.zeros(1, np.float32), img, 1.0, 0.5, 0.02, 8, True)
+    tall_boxes(one, one + 1, one, np.zeros(1, np.float32), img, 1.0, 0.5, 0.02, 8, True, 0.3)
     hidden_behind_nearer(img, np.zeros(2 * P, np.float32), v_s, u_s, P, 0.5, np.zeros(1, np.int64),
                          np.zeros(1, np.int64), np.zeros(1, np.float32), 0.5, 0.05)
     cluster_labels(np.zeros((1, 1), np.bool_), np.zeros((1, 1), np.float32), 1.5, 0.1)

@@ -117,10 +117,9 @@ def bench_bands(frames: int = 10, repeats: int = 2, data: str | None = None) -> 
     """SGM at 2048×1024 input: the two bands (each timed) against one full-frame 128-disparity call."""
     import dataclasses
 
-    from services.common.bands import band_layout
     from services.stereo.config import StereoConfig
     from services.stereo.sgm import (Matchers, _sgm_rows, compute_banded, compute_disparity, far_num_disparities,
-                                     pair_to_grey, resize_to)
+                                     pair_to_grey, resize_to, stereo_bands)
 
     pairs, source = bench_frames(frames, data, width=2048)
     if not pairs:
@@ -135,7 +134,7 @@ def bench_bands(frames: int = 10, repeats: int = 2, data: str | None = None) -> 
             compute_banded(left, right, cam, cfg, matchers)
             ms["banded"].append((time.perf_counter() - t0) * 1e3)
             gl, gr = pair_to_grey(left, right)
-            b = band_layout(cam, cfg.split_m, near_scale=cfg.processing_width / cam.width)
+            b = stereo_bands(cam, cfg)
             t0 = time.perf_counter()
             nd = far_num_disparities(cam, b.far.v1, cfg.far_disparity_margin_px)
             _sgm_rows(gl, gr, b.far.v0, b.far.v1, matchers.far(nd), cfg)
@@ -149,7 +148,7 @@ def bench_bands(frames: int = 10, repeats: int = 2, data: str | None = None) -> 
             t0 = time.perf_counter()
             compute_disparity(left, right, cam, full_cfg, full)
             ms["full_frame"].append((time.perf_counter() - t0) * 1e3)
-    lay = band_layout(pairs[0][2], cfg.split_m, near_scale=cfg.processing_width / 2048)
+    lay = stereo_bands(pairs[0][2], cfg)
     return {
         "frames": len(pairs), "repeats": repeats, "source": source, "size_px": [2048, 1024],
         "bands": {k: dataclasses.asdict(v) for k, v in (("far", lay.far), ("near", lay.near))},

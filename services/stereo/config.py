@@ -6,6 +6,8 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from services.common.bands import TALL_TEST_TOP_M
+
 FAR_SPLIT_M = 18.0  # stereo and FPHT split their bands here (services.common.bands.SPLIT_M is UON's)
 
 SgbmMode = Literal["sgbm_3way", "sgbm", "hh", "hh4"]
@@ -55,6 +57,12 @@ class StereoConfig(BaseModel):
         FAR_SPLIT_M, gt=0, le=1000,
         description="road distance where the far band ends, m (services.common.bands). 18 m keeps a 5 cm "
                     "object at 20 m (6 px tall at 2048 px) at the input's resolution")
+    near_top_m: float = Field(
+        TALL_TEST_TOP_M, gt=0, le=10,
+        description="the near band is matched from the row where a surface this tall standing at split_m ends "
+                    "(services.common.bands): 0.96 m, the highest point FPHT's tall-surface test reads above a "
+                    "stixel's foot, so that a car above a near stixel is seen at its own disparity there and not "
+                    "at the end of the far band's range")
     far_disparity_margin_px: int = Field(
         0, ge=0, le=256,
         description="the far band searches disparities up to the road's at its last row plus this, input px "

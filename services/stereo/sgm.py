@@ -202,6 +202,13 @@ def _far_to_processing(far: np.ndarray, far_row0: int, rows: np.ndarray, width: 
     return far[src_r][:, src_c] * np.float32(s)
 
 
+def stereo_bands(camera: CameraModel, cfg: StereoConfig):
+    """The bands stereo matches an input seen by ``camera`` in (services.common.bands): the near
+    band from the top of a ``cfg.near_top_m`` surface at ``split_m``."""
+    return band_layout(camera, cfg.split_m, near_scale=cfg.processing_width / camera.width,
+                       max_height_m=cfg.near_top_m)
+
+
 def compute_banded(left: np.ndarray, right: np.ndarray, camera: CameraModel, cfg: StereoConfig | None = None,
                    matchers: Matchers | None = None) -> BandedDisparity:
     """SGM where it is needed, at the resolution each band needs (services.common.bands).
@@ -222,7 +229,7 @@ def compute_banded(left: np.ndarray, right: np.ndarray, camera: CameraModel, cfg
     gl, gr = pair_to_grey(left, right)
     cam = camera.scaled(cfg.processing_width)
     s = cam.width / camera.width
-    bands = band_layout(camera, cfg.split_m, near_scale=s)
+    bands = stereo_bands(camera, cfg)
     nd = far_num_disparities(camera, bands.far.v1, cfg.far_disparity_margin_px)
     far = _sgm_rows(gl, gr, bands.far.v0, bands.far.v1, matchers.far(nd), cfg)
     pl, pr = resize_to(gl, cam.width, cam.height), resize_to(gr, cam.width, cam.height)

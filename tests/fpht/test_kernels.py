@@ -113,11 +113,22 @@ def test_stixel_fit_and_tall_test_compiled_equal_numpy(box, seed):
         for a, b in zip(got, ref):
             assert np.array_equal(a, b)
     assert (ref[1] != width).any() and (ref[0] != u).any()  # some stixels were fitted
+    holed = np.where(rng.random(disp.shape) < 0.6, np.float32(0), disp)  # SGM without values on 60 % more of it
+    added = 0
     for reach in (0, 8):
         for nearer in (False, True):
             ref = on_tall_surface(u, width, v_bot, d, disp, cam, 0.6, 0.5, 0.02, reach, compiled=False, nearer=nearer)
             got = on_tall_surface(u, width, v_bot, d, disp, cam, 0.6, 0.5, 0.02, reach, compiled=True, nearer=nearer)
             assert np.array_equal(got, ref) and ref.any() and not ref.all()
+            by_all, by_valid = (on_tall_surface(u, width, v_bot, d, holed, cam, 0.6, 0.5, 0.02, reach, compiled=c,
+                                                nearer=nearer, min_valid_share=share)
+                                for c, share in ((False, None), (False, 0.3)))
+            got = on_tall_surface(u, width, v_bot, d, holed, cam, 0.6, 0.5, 0.02, reach, compiled=True, nearer=nearer,
+                                  min_valid_share=0.3)
+            assert np.array_equal(got, by_valid)
+            assert not (by_all & ~by_valid).any()  # the valid-share rule only adds
+            added += int((by_valid & ~by_all).sum())
+    assert added > 0
 
 
 def test_hidden_behind_nearer_compiled_equal_numpy(box):

@@ -57,7 +57,10 @@ def detect_bands(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, cam
     band_cfg = cfg.model_copy(update={"drop_tall_surfaces": False})
 
     v1 = far_row0 + far.shape[0]
-    far_cfg = band_cfg if cfg.gamma_far is None else band_cfg.model_copy(update={"gamma": cfg.gamma_far})
+    far_update = {} if cfg.gamma_far is None else {"gamma": cfg.gamma_far}
+    if cfg.far_stixel_width_px is not None:
+        far_update["stixel_width_px"] = cfg.far_stixel_width_px
+    far_cfg = band_cfg.model_copy(update=far_update)
     far_camera = crop_camera(input_camera, far_row0, v1)
     # the far band's SGM range ends near the road's disparity at its last row: nearer surfaces
     # (cars reaching up into its rows) read as that value there

@@ -172,6 +172,13 @@ class FphtConfig(BaseModel):
                                  description="column band of one stixel: input px where the far band applies "
                                              "(both bands' stixels are this wide in the input), else px of the "
                                              "disparity's grid")
+    # On data/tune2048 FPHT 50.8 % at 0.40 FP per frame -> 55.6 % at 0.43 and Fusion-Prob at <= 0.5 FP
+    # 50.8 -> 55.6 %; data/valB2048 59.1 % at 0.42 -> 0.33 (3 px: 57.1 % at 0.53; 6 px: 54.0 % at 0.40
+    # and 54.5 % out of style; services/fpht/MODEL.md §6)
+    far_stixel_width_px: int | None = Field(4, ge=1, le=128,
+                                            description="column band of one far-band stixel, input px (its "
+                                                        "obstacles are a few px wide: an 8 px band holds half of "
+                                                        "a 6 px box); None: stixel_width_px")
     min_disparity_px: float = Field(1.0, ge=0, le=512, description="obstacle points nearer the horizon are ignored")
 
     @model_validator(mode="after")

@@ -21,11 +21,12 @@ class FusionConfig(BaseModel):
                             "FPHT one that covers less than half obstacle)")
     # eqs. 1-2
     p_prior: float = Field(0.5, gt=0.0, lt=1.0, description="p_UOpr, prior probability of an obstacle stixel")
-    p_thresh: float = Field(0.48, ge=0.0, le=1.0,
-                            description="fused confidence a stixel must reach to be reported: the threshold where "
-                                        "Fusion-Prob reaches 0.5 FP per frame on data/tune2048 with the shipped "
-                                        "detectors (python -m services.fusion.tune: p >= 0.4756; 0.47 gives 0.525 FP "
-                                        "per frame there; the paper's 0.7 is PAPER_FUSION's)")
+    p_thresh: float = Field(0.38, ge=0.0, le=1.0,
+                            description="fused confidence a stixel must reach to be reported: the middle of the "
+                                        "thresholds where Fusion-Prob has its best detection at <= 0.5 FP per frame "
+                                        "on data/tune2048 with the shipped detectors (lostcargo eval --p-thresh: "
+                                        "0.37-0.40 give 55.6 % at 0.50, 0.35 0.525 FP, 0.43 54.0 %; the paper's 0.7 "
+                                        "is PAPER_FUSION's)")
     uon_cue: Literal["nonfree", "obstacle"] = Field(
         "nonfree", description="eq. 3: nonfree = p(obstacle) + p(background) (the paper); obstacle = p(obstacle) "
                                "alone, so what UON calls background counts against an obstacle")

@@ -129,7 +129,7 @@ def test_nothing_beside_a_parked_car_is_an_obstacle():
     assert run("car")[3].n_fp == 0
 
 
-def test_near_band_stixels_are_as_wide_in_the_input_as_the_far_bands():
+def test_near_band_stixels_are_stixel_width_input_px_wide():
     r, cols, _, m = run("box_near")
     (obj,) = r.objects
     assert m.detected == {obj["instance_id"]}
@@ -137,6 +137,15 @@ def test_near_band_stixels_are_as_wide_in_the_input_as_the_far_bands():
     near = ~bands.owner(cols["v_bottom"])
     assert (m.tp & near).any()  # found by the near band, at half resolution
     assert (cols["width"][near] == FphtConfig().stixel_width_px).all()  # 8 input px, not 8 of its grid
+
+
+def test_far_band_stixels_are_narrower_for_its_few_pixel_obstacles():
+    cfg = FphtConfig(**SENSITIVE)
+    r, cols, _, m = run("box5", **SENSITIVE)
+    far = band_layout(r.camera, cfg.split_m).owner(cols["v_bottom"])
+    assert far.any() and (cols["width"][far] <= cfg.far_stixel_width_px).all() and cfg.far_stixel_width_px == 4
+    wide = run("box5", **SENSITIVE, far_stixel_width_px=None)[1]
+    assert (wide["width"] > cfg.far_stixel_width_px).any()  # the band width is what sets it
 
 
 def test_step_publishes_input_pixels_and_the_nominal_width():

@@ -129,7 +129,7 @@ def stage_table(status: list, dropped: list, camera: list, t0: float, t1: float)
     per camera frame (their status ``bytes_out`` counters)."""
     first, last = _newest_before(status, t0), _newest_before(status, t1)
     frames = max(sum(1 for c in camera if t0 <= c[0] < t1), 1)
-    stages = {}
+    stages, unmeasured = {}, {}  # every process heard is in one of the two, the latter with why
     per_stream = collections.Counter()
     for name, end in sorted(last.items()):
         start = first.get(name)
@@ -138,8 +138,15 @@ def stage_table(status: list, dropped: list, camera: list, t0: float, t1: float)
             for stream_name, n in b1.items():
                 per_stream[stream_name] += n - b0.get(stream_name, 0)
         start = first.get(name)
-        if start is None or start.pid != end.pid or "cpu_s" not in end.extra or "cpu_s" not in start.extra:
-            continue  # restarted inside the span, or a process that does not report its CPU
+        if start is None:
+            unmeasured[name] = "no status before the first window opened"
+            continue
+        if start.pid != end.pid:
+            unmeasured[name] = f"restarted inside the windows (pid {start.pid} -> {end.pid})"
+            continue
+        if "cpu_s" not in end.extra or "cpu_s" not in start.extra:
+            unmeasured[name] = "its status carries no CPU counter"
+            continue
         span_s = max((end.stamp_ns - start.stamp_ns) / 1e9, 1e-9)
         cpu_s = end.extra["cpu_s"] - start.extra["cpu_s"]
         stages[name] = {"cpu_ms_per_camera_frame": round(1e3 * cpu_s / frames, 1),
@@ -148,7 +155,10 @@ def stage_table(status: list, dropped: list, camera: list, t0: float, t1: float)
                         # below 1: the stage skipped frames (newest wins) because it could not keep up
                         "outputs_per_camera_frame": round((end.frames_out - start.frames_out) / frames, 3)}
     reasons = collections.Counter(f"{stage}: {reason}" for at, stage, reason in dropped if t0 <= at < t1)
-    return {"stages": stages,
+    for at, st in status:
+        if st.service not in last and st.service not in unmeasured:
+            unmeasured[st.service] = "first heard after the windows ended"
+    return {"stages": stages, "stages_unmeasured": unmeasured,
             "stage_cpu_ms_per_camera_frame_sum": round(sum(v["cpu_ms_per_camera_frame"] for v in stages.values()), 1),
             "bus_kb_per_frame": {k: round(v / frames / 1e3, 1) for k, v in sorted(per_stream.items()) if v},
             "bus_mb_per_frame_total": round(sum(per_stream.values()) / frames / 1e6, 2),

@@ -65,6 +65,7 @@ def test_stage_table_turns_each_process_cpu_counter_into_ms_per_camera_frame():
                                      "outputs_per_camera_frame": 0.0}
     assert t["stages"]["uon"]["cpu_ms_per_camera_frame"] == 100.0
     assert "fpht" not in t["stages"]  # its counter restarted inside the span: no figure rather than a wrong one
+    assert t["stages_unmeasured"] == {"fpht": "restarted inside the windows (pid 1 -> 2)"}  # and it says so
     assert t["stage_cpu_ms_per_camera_frame_sum"] == 220.0
     assert t["bus_kb_per_frame"] == {"camera.stereo": 3000.0, "camera.frame": 0.4}  # bytes since the span began
     assert t["bus_mb_per_frame_total"] == 3.0

@@ -155,7 +155,9 @@ class FphtConfig(BaseModel):
     far_range_limit: bool = Field(True, description="in the far band, SGM values at the road's disparity of its last "
                                                     "row or more always occlude, and obstacle points nearer than "
                                                     "that are the near band's (bands.detect_bands)")
-    tall_surface_reach_px: int = Field(8, ge=0, le=256,
+    # 8 -> 12 with far-band stixels 4 px wide: data/tune2048 FPHT 0.43 -> 0.38 FP per frame, the same
+    # detection on both held-out sets (10 and 14 the same; 16 loses a cone beside a wall on data/valB2048)
+    tall_surface_reach_px: int = Field(12, ge=0, le=256,
                                        description="the tall-surface test also tries the stixel's columns shifted "
                                                    "by up to this many px (of the disparity it runs on) either way: "
                                                    "patches fatten a car onto the road beside it")

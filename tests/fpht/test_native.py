@@ -122,11 +122,10 @@ def test_road_a_parked_car_hides_is_counted_untestable(gamma):
     assert hidden > flat["far"].untestable + flat["near"].untestable + 20
 
 
-@pytest.mark.xfail(strict=True, reason="known: stixels beside the car remain: a column on the road left of its "
-                                       "receding side (strong T, above the rows the tall-surface test reads) "
-                                       "and one under it (services/fpht/MODEL.md §6c)")
 def test_nothing_beside_a_parked_car_is_an_obstacle():
     assert run("car")[3].n_fp == 0
+    # the 12 px reach of the tall-surface test is what clears the column left of its receding side
+    assert run("car", tall_surface_reach_px=8)[3].n_fp > 0
 
 
 def test_near_band_stixels_are_stixel_width_input_px_wide():

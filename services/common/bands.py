@@ -39,10 +39,11 @@ SPLIT_M = 25.0  # road distance where the far band ends
 HORIZON_MARGIN_PX = 32  # rows above the flat-road horizon kept in the far band (pitch, crests), input px
 PAD_PX = 16  # rows below the split row kept in the far band (patches straddling the split)
 MAX_HEIGHT_M = 0.6  # tallest obstacle looked for
-# the highest point above a stixel's foot that FPHT's tall-surface test reads (1.6 × MAX_HEIGHT_M,
-# services.fpht.detector.on_tall_surface); stereo matches its near band from where that point lies at
-# the split distance, so that the test sees a car above a near stixel at the car's own disparity
-TALL_TEST_TOP_M = 1.6 * MAX_HEIGHT_M
+# the rows FPHT's tall-surface test reads above a stixel's foot, in multiples of the obstacle height
+# (services.fpht.detector.on_tall_surface); stereo matches its near band from where the highest of
+# them lies at the split distance, so that the test sees a car above a near stixel at its own disparity
+TALL_TEST_SPAN = (1.1, 1.6)
+TALL_TEST_TOP_M = TALL_TEST_SPAN[1] * MAX_HEIGHT_M
 NEAR_SCALE = 0.5  # near band processing scale (input px → processing px)
 FAR_SCALE = 1.0  # far band processing scale
 
@@ -110,7 +111,7 @@ def band_layout(cam: CameraModel, split_m: float = SPLIT_M, *, horizon_margin_px
 
 
 __all__ = ["Band", "Bands", "band_layout", "road_depth_at_row", "road_row", "FAR_SCALE", "HORIZON_MARGIN_PX",
-           "MAX_HEIGHT_M", "NEAR_SCALE", "PAD_PX", "SPLIT_M", "TALL_TEST_TOP_M"]
+           "MAX_HEIGHT_M", "NEAR_SCALE", "PAD_PX", "SPLIT_M", "TALL_TEST_SPAN", "TALL_TEST_TOP_M"]
 
 
 def crop_camera(camera: CameraModel, v0: int, v1: int) -> CameraModel:

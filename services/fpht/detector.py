@@ -14,6 +14,7 @@ import cv2
 import numpy as np
 
 from proto.messages import CHANNEL_FPHT, CameraModel
+from services.common.bands import TALL_TEST_SPAN
 from services.common.geometry import depth_m, horizon_row, metric_height_m, road_disparity, road_slant
 from services.common.stixels import make_columns
 from services.fpht import kernels
@@ -239,6 +240,7 @@ def on_tall_surface(u: np.ndarray, width: np.ndarray, v_bot: np.ndarray, disp: n
 
     Lost cargo is at most max_height_m tall. A vertical surface that SGM still finds at the
     stixel's disparity in the rows from 1.1 to 1.6 × that height above the stixel's lowest row
+    (services.common.bands.TALL_TEST_SPAN)
     (on at least half of the stixel's columns' pixels there) is a car, a wall or a post: the
     points on its lower edge and its wheels are real vertical surfaces, but not obstacles on the
     road. Where those rows are outside the image the stixel is not judged (False).
@@ -255,17 +257,18 @@ def on_tall_surface(u: np.ndarray, width: np.ndarray, v_bot: np.ndarray, disp: n
     farther than the cargo.
     """
     rows_per_px = camera.fy * max_height_m / (camera.fx * camera.baseline_m)  # rows of max_height_m per px of d
+    lo, hi = TALL_TEST_SPAN
     if compiled:
         return kernels.tall_boxes(np.asarray(u, np.int64), np.asarray(width, np.int64), np.asarray(v_bot, np.int64),
                                   np.ascontiguousarray(disp, np.float32), np.ascontiguousarray(disparity, np.float32),
-                                  rows_per_px, tol_px, tol_rel, int(reach_px), nearer,
+                                  rows_per_px, tol_px, tol_rel, int(reach_px), lo, hi, nearer,
                                   -1.0 if min_valid_share is None else float(min_valid_share))
     tall = np.zeros(len(u), bool)
     w_img = disparity.shape[1]
     for i in range(len(u)):
         d = np.float32(disp[i])
         rows = rows_per_px * float(d)
-        v0, v1 = int(np.floor(float(v_bot[i]) - 1.6 * rows)), int(np.ceil(float(v_bot[i]) - 1.1 * rows))
+        v0, v1 = int(np.floor(float(v_bot[i]) - hi * rows)), int(np.ceil(float(v_bot[i]) - lo * rows))
         if v0 < 0 or v1 <= v0:
             continue
         a, b = max(int(u[i]) - reach_px, 0), min(int(u[i] + width[i]) + reach_px, w_img)

@@ -24,6 +24,8 @@ import math
 import numba
 import numpy as np
 
+from services.common.bands import TALL_TEST_SPAN
+
 PATCH = 8  # the patch side the kernels are compiled for (a constant: the loops unroll)
 
 
@@ -468,10 +470,10 @@ def fit_boxes(u, width, v_top, v_bot, disp, disparity, tol_px, tol_rel, min_shar
 
 
 @numba.njit(cache=True)
-def tall_boxes(u, width, v_bot, disp, disparity, rows_per_px, tol_px, tol_rel, reach_px, nearer=False,
+def tall_boxes(u, width, v_bot, disp, disparity, rows_per_px, tol_px, tol_rel, reach_px, lo, hi, nearer=False,
                min_valid=-1.0):
-    """detector.on_tall_surface per stixel: (n,) bool. rows_per_px = fy · max_height_m / (fx·B);
-    min_valid < 0: no valid-share rule (min_valid_share None)."""
+    """detector.on_tall_surface per stixel: (n,) bool. rows_per_px = fy · max_height_m / (fx·B); the rows
+    read are lo … hi × max_height_m above the foot; min_valid < 0: no valid-share rule (min_valid_share None)."""
     n = u.shape[0]
     w_img = disparity.shape[1]
     out = np.zeros(n, np.bool_)
@@ -479,8 +481,8 @@ def tall_boxes(u, width, v_bot, disp, disparity, rows_per_px, tol_px, tol_rel, r
     for i in range(n):
         d = np.float32(disp[i])
         rows = rows_per_px * np.float64(d)
-        v0 = int(math.floor(v_bot[i] - 1.6 * rows))
-        v1 = int(math.ceil(v_bot[i] - 1.1 * rows))
+        v0 = int(math.floor(v_bot[i] - hi * rows))
+        v1 = int(math.ceil(v_bot[i] - lo * rows))
         if v0 < 0 or v1 <= v0:
             continue
         a = max(int(u[i]) - reach_px, 0)
@@ -618,7 +620,7 @@ def warm_up() -> None:
     disparity_sums(img, v_s, u_s, P)
     one = np.zeros(1, np.int64)
     fit_boxes(one, one + 1, one, one, np.zeros(1, np.float32), img, 0.5, 0.02, 0.2, -1.0)
-    tall_boxes(one, one + 1, one, np.zeros(1, np.float32), img, 1.0, 0.5, 0.02, 8, True, 0.3)
+    tall_boxes(one, one + 1, one, np.zeros(1, np.float32), img, 1.0, 0.5, 0.02, 8, *TALL_TEST_SPAN, True, 0.3)
     hidden_behind_nearer(img, np.zeros(2 * P, np.float32), v_s, u_s, P, 0.5, np.zeros(1, np.int64),
                          np.zeros(1, np.int64), np.zeros(1, np.float32), 0.5, 0.05)
     cluster_labels(np.zeros((1, 1), np.bool_), np.zeros((1, 1), np.float32), 1.5, 0.1)

@@ -23,6 +23,7 @@ def bench_synth(repeats: int = 3) -> dict:
     frame read from PNGs (with and without the ground truth) and per camera message built from the
     decoded-frame cache (what the camera process pays per frame)."""
     from proto.schema import encode
+    from services.camera.config import CameraConfig
     from services.camera.decoded import DecodedFrames
     from services.camera.laf import FrameRef, LafDataset, write_frame
     from services.camera.sources import stereo_message
@@ -50,9 +51,10 @@ def bench_synth(repeats: int = 3) -> dict:
         pixels_s = _median_s(lambda: ds.load(ref, ground_truth=False), repeats)
         # what the camera does per frame: the decoded cache's memory maps into an encoded message
         cache = DecodedFrames(ds, f"{root}/decoded")
-        cache.load(ref, right_grey=True, truth=False)  # decoded once
-        publish_s = _median_s(lambda: encode(stereo_message(cache.load(ref, right_grey=True, truth=False), 0, 0)),
-                              max(repeats, 10))
+        grey = CameraConfig().right_grey  # as the camera publishes by default
+        cache.load(ref, right_grey=grey, truth=False)  # decoded once
+        publish_s = _median_s(lambda: encode(stereo_message(cache.load(ref, right_grey=grey, truth=False), 0, 0,
+                                                            right_grey=grey)), max(repeats, 10))
     return {
         "render_random_1024x512_s": round(random_s, 3),
         "render_simple_512x256_s": round(simple_s, 3),

@@ -58,8 +58,10 @@ class CameraConfig(BaseModel):
     loop: bool = Field(True, description="start over at the end of the source")
     ground_truth: bool = Field(True, description="publish labels / instances / disparity on camera.truth when the "
                                                  "source has them and something subscribes to it")
-    right_grey: bool = Field(True, description="publish the right image grey (H, W) uint8, as the matchers read it, "
-                                               "instead of colour (a third of the bytes)")
+    right_grey: bool = Field(False, description="publish the right image grey (H, W) uint8, as the matchers read it, "
+                                                "instead of colour (a third of the bytes); FPHT then tests grey "
+                                                "only, without its chroma channels (fpht.chroma, counted in the "
+                                                "fpht status as grey_only_frames)")
     frame_cache: bool = Field(True, description="decode each source frame once into raw arrays and serve memory maps "
                                                 "of them (as a camera driver delivers raw frames), not PNG decoding")
     frame_cache_dir: str = Field("", description="where decoded frames are kept (default: <state dir>/frame-cache)")

@@ -29,7 +29,7 @@ def frame_header(frame: LafFrame, frame_id: int, stamp_ns: int) -> m.Header:
     return m.Header(source=str(frame.ref.name), frame_id=frame_id, stamp_ns=stamp_ns)
 
 
-def stereo_message(frame: LafFrame, frame_id: int, stamp_ns: int, right_grey: bool = True,
+def stereo_message(frame: LafFrame, frame_id: int, stamp_ns: int, right_grey: bool | None = None,
                    ego_mask=None) -> m.StereoFrame:
     """The camera.stereo message of one source frame (what the camera publishes and what the
     offline pipeline replays). The right image goes grey when ``right_grey`` (converted exactly as
@@ -37,6 +37,8 @@ def stereo_message(frame: LafFrame, frame_id: int, stamp_ns: int, right_grey: bo
     (services.common.ego). Ground truth never rides along: it is :func:`truth_message` on its own
     stream."""
     right = frame.right
+    if right_grey is None:
+        right_grey = CameraConfig.model_fields["right_grey"].default
     if right_grey and right.ndim == 3:
         right = to_grey(right, "right")
     return m.StereoFrame(header=frame_header(frame, frame_id, stamp_ns), camera=frame.camera, left=frame.left,

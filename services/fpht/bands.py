@@ -15,6 +15,7 @@ from proto.messages import CameraModel
 from services.common.bands import band_layout, crop_camera
 from services.common.geometry import road_disparity
 from services.common.stixels import concat, scale_columns, select
+from services.fpht.chroma import chroma_pairs
 from services.fpht.config import FphtConfig
 from services.fpht.detector import Diagnostics, detect_grid, on_tall_surface
 from services.stereo.sgm import pair_to_grey, resize_to
@@ -52,6 +53,7 @@ def detect_bands(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, cam
     s = camera.width / input_camera.width
     bands = band_layout(input_camera, cfg.split_m, near_scale=s)
     gl, gr = pair_to_grey(left, right)
+    colour = left.ndim == 3 and right.ndim == 3
     # the tall-surface test looks up to 1.6 × max_obstacle_height_m above a stixel: beyond the top of
     # the near band, so it runs once on the merged stixels over the whole processing disparity
     band_cfg = cfg.model_copy(update={"drop_tall_surfaces": False})
@@ -65,8 +67,9 @@ def detect_bands(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, cam
     # the far band's SGM range ends near the road's disparity at its last row: nearer surfaces
     # (cars reaching up into its rows) read as that value there
     far_max = float(road_disparity(np.array([v1 - far_row0 - 1]), far_camera)[0]) if cfg.far_range_limit else None
+    far_chroma = chroma_pairs(left[far_row0:v1], right[far_row0:v1]) if colour and cfg.chroma != "off" else None
     far_cols, far_diag = detect_grid(gl[far_row0:v1].astype(np.float32), gr[far_row0:v1].astype(np.float32),
-                                     far, far_camera, far_cfg, max_disparity=far_max)
+                                     far, far_camera, far_cfg, max_disparity=far_max, chroma=far_chroma)
     far_cols = _shift_rows(far_cols, far_row0)
     far_cols = select(far_cols, bands.owner(far_cols["v_bottom"]))
 
@@ -75,7 +78,11 @@ def detect_bands(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, cam
     pr = resize_to(gr, camera.width, camera.height)[n0:].astype(np.float32)
     # one stixel width in input pixels for both bands: the near band's grid is s times coarser
     near_cfg = band_cfg.model_copy(update={"stixel_width_px": max(int(round(cfg.stixel_width_px * s)), 1)})
-    near_cols, near_diag = detect_grid(pl, pr, disparity[n0:], crop_camera(camera, n0, camera.height), near_cfg)
+    near_chroma = None
+    if colour and cfg.chroma == "all":
+        near_chroma = chroma_pairs(*(resize_to(img, camera.width, camera.height)[n0:] for img in (left, right)))
+    near_cols, near_diag = detect_grid(pl, pr, disparity[n0:], crop_camera(camera, n0, camera.height), near_cfg,
+                                       chroma=near_chroma)
     near_cols = scale_columns(_shift_rows(near_cols, n0), 1.0 / s)
     near_cols = select(near_cols, ~bands.owner(near_cols["v_bottom"]))
     if cfg.drop_tall_surfaces:

@@ -37,6 +37,14 @@ class FphtConfig(BaseModel):
                                description="free-space slant = slant_scale · B/H (1 = the flat road's)")
     interleave: bool = Field(True, description="test odd grid columns only beside even-column candidates "
                                                "(about half the work; see detector.evaluate_patches)")
+    chroma: Literal["off", "far", "all"] = Field(
+        "far",
+        description="also test two opponent-colour channels and add their T (services/fpht/chroma.py): in the far "
+                    "band only, in both bands (or on one grid), or not. Needs the right image in colour (the "
+                    "camera's right_grey off); a grey one is tested grey and counted (grey_input). 'far' on "
+                    "held-out frames (services/fpht/MODEL.md §11): data/tune2048 FPHT 55.6 → 60.3 % at 0.375 → "
+                    "0.425 FP per frame, data/valB2048 59.1 % at 0.333 either way; 'all' adds stixels beside "
+                    "near obstacles (valB2048 0.50 FP per frame)")
     presmooth_sigma_px: float = Field(1.0, ge=0, le=4, description="Gaussian blur of both images before matching, px")
     compiled: bool = Field(True, description="run the hypothesis sweeps with the numba kernels (services/fpht/"
                                              "kernels.py); False: the vectorised numpy code (same values to "

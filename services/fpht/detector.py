@@ -18,6 +18,7 @@ from services.common.bands import TALL_TEST_SPAN
 from services.common.geometry import depth_m, horizon_row, metric_height_m, road_disparity, road_slant
 from services.common.stixels import make_columns
 from services.fpht import kernels
+from services.fpht.chroma import add_channel
 from services.fpht.clusters import label_clusters
 from services.fpht.config import FphtConfig
 from services.fpht.hypotheses import Grid, PatchStats, integral_sums, make_grid, patch_statistics, prepare
@@ -121,9 +122,28 @@ def _refine_above(cfg: FphtConfig) -> float | None:
 
 
 def evaluate_patches(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, camera: CameraModel,
-                 cfg: FphtConfig, sums: tuple[np.ndarray, np.ndarray] | None = None,
-                 skip: np.ndarray | None = None) -> tuple[Grid, PatchStats]:
-    """Grid and per-patch statistics for grey float32 images already at the disparity's size.
+                     cfg: FphtConfig, sums: tuple[np.ndarray, np.ndarray] | None = None,
+                     skip: np.ndarray | None = None,
+                     chroma: list[tuple[np.ndarray, np.ndarray]] | None = None) -> tuple[Grid, PatchStats, int]:
+    """Grid, per-patch statistics and the number of patches tested in a chroma channel.
+
+    ``left``, ``right``: grey float32 images already at the disparity's size; ``chroma``: further
+    (left, right) channel pairs of the same size (services.fpht.chroma.opponent_channels), each
+    tested like the grey pair, their statistics added (services.fpht.chroma.add_channel).
+    """
+    grid, stats = _evaluate_channel(left, right, disparity, camera, cfg, sums, skip)
+    chroma_tested = np.zeros(grid.shape, bool)
+    for cl, cr in chroma or ():
+        _, st = _evaluate_channel(cl, cr, disparity, camera, cfg, sums, skip)
+        chroma_tested |= st.valid
+        stats = add_channel(stats, st)
+    return grid, stats, int(chroma_tested.sum())
+
+
+def _evaluate_channel(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, camera: CameraModel,
+                      cfg: FphtConfig, sums: tuple[np.ndarray, np.ndarray] | None = None,
+                      skip: np.ndarray | None = None) -> tuple[Grid, PatchStats]:
+    """Grid and per-patch statistics of one channel pair (float32, at the disparity's size).
 
     With ``cfg.interleave`` the grid's even columns are tested first; the odd columns only in
     the grid rows and beside the columns where an even-column patch is a candidate (first-stage
@@ -399,6 +419,8 @@ class Diagnostics:
     nearer: int = 0  # obstacle points left out: nearer than the band's disparity range (not its own)
     points: int = 0  # obstacle points
     stixels: int = 0
+    chroma_tested: int = 0  # patches also tested on a chroma channel (services.fpht.chroma)
+    grey_input: int = 0  # band runs that wanted chroma but got a grey image (the camera's right_grey)
 
     def __add__(self, other: "Diagnostics") -> "Diagnostics":
         return Diagnostics(*(getattr(self, f.name) + getattr(other, f.name) for f in fields(self)))
@@ -430,8 +452,11 @@ def on_tall_patches(tall: np.ndarray, grid: Grid, cfg: FphtConfig) -> np.ndarray
 
 
 def detect_grid(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, camera: CameraModel,
-                cfg: FphtConfig, max_disparity: float | None = None) -> tuple[dict[str, np.ndarray], Diagnostics]:
+                cfg: FphtConfig, max_disparity: float | None = None,
+                chroma: list[tuple[np.ndarray, np.ndarray]] | None = None) -> tuple[dict[str, np.ndarray], Diagnostics]:
     """FPHT stixels and counts on one grid: float32 grey images, disparity and camera of one size.
+
+    ``chroma``: (left, right) chroma channel pairs of the same size, tested too (:func:`evaluate_patches`).
 
     ``max_disparity``: the end of a band's SGM range (services.fpht.bands). SGM there reports any
     nearer surface at about that value, so such pixels always occlude (at least as much as that
@@ -444,7 +469,7 @@ def detect_grid(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, came
     needs_tall = cfg.skip_tall_share is not None or (cfg.visibility and cfg.tall_occluders_only)
     tall = tall_surfaces(disparity, camera, cfg, near_px) if needs_tall else None
     skip = on_tall_patches(tall, grid, cfg)
-    grid, stats = evaluate_patches(left, right, disparity, camera, cfg, sums, skip)
+    grid, stats, chroma_tested = evaluate_patches(left, right, disparity, camera, cfg, sums, skip, chroma)
     points = obstacle_points(stats, cfg)
     if cfg.min_sgm_valid_share > 0:
         # where SGM's left-right check fails the right camera mostly sees something else
@@ -485,7 +510,7 @@ def detect_grid(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, came
     cols = stixels_from_points(points, stats, grid, camera, cfg, disparity.shape, disparity)
     diag = Diagnostics(patches=int(grid.shape[0] * grid.shape[1]), tested=int(stats.valid.sum()), on_tall=int(skip.sum()),
                        untestable=int(untestable.sum()), nearer=int(nearer.sum()), points=int(points.sum()),
-                       stixels=len(cols["u"]))
+                       stixels=len(cols["u"]), chroma_tested=chroma_tested)
     return cols, diag
 
 

@@ -14,7 +14,7 @@ from services.common.join import ClosedFrame, FrameJoin
 from services.common.runtime import Input, Service
 from services.fpht import kernels
 from services.fpht.config import FphtConfig
-from services.fpht.step import fpht_step
+from services.fpht.step import fpht_step, grey_only
 
 KEEP_FRAMES = 8  # frames (or early disparities) held while waiting for their partner
 PAIR_WAIT_S = 2.0  # far longer than SGM takes: a partner later than this was skipped upstream
@@ -29,6 +29,7 @@ class FphtNode(Service):
 
     def setup(self) -> None:
         self.join = FrameJoin(_PARTS, PAIR_WAIT_S, KEEP_FRAMES)
+        self.grey_only_frames = 0  # chroma wanted, but the camera sent a grey image (its right_grey)
         kernels.warm_up()  # compile before the first frame, not on it
 
     def on_config(self, new: FphtConfig) -> None:
@@ -44,6 +45,7 @@ class FphtNode(Service):
     def _process(self, closed: list[ClosedFrame]) -> None:
         for c in closed:
             if c.complete:
+                self.grey_only_frames += grey_only(c.parts["frame"], c.parts["disparity"], self.config)
                 self.publish("fpht.stixels", fpht_step(c.parts["frame"], c.parts["disparity"], self.config))
                 continue
             have = next(iter(c.parts.values()))
@@ -52,4 +54,5 @@ class FphtNode(Service):
 
     def status_extra(self) -> dict:
         join = getattr(self, "join", None)
-        return {"held_frames": len(join) if join else 0, "late_parts": join.late if join else 0}
+        return {"held_frames": len(join) if join else 0, "late_parts": join.late if join else 0,
+                "grey_only_frames": getattr(self, "grey_only_frames", 0)}

@@ -13,19 +13,34 @@ from proto import messages as m
 from services.common.ego import on_ego
 from services.common.stixels import scale_columns, select
 from services.fpht.bands import detect_bands
+from services.fpht.chroma import chroma_pairs
 from services.fpht.config import FphtConfig
 from services.fpht.detector import Diagnostics, detect_grid, prepare_images
+from services.stereo.sgm import resize_to
+
+
+def grey_only(frame: m.StereoFrame, disp: m.Disparity, cfg: FphtConfig) -> bool:
+    """Whether ``cfg.chroma`` asks for the chroma channels on this frame but an image came grey
+    (the camera's right_grey): the test then runs on grey alone."""
+    wanted = cfg.chroma == "all" or (cfg.chroma == "far" and disp.far_disparity is not None)
+    return wanted and not (frame.left.ndim == 3 and frame.right.ndim == 3)
 
 
 def fpht_columns(frame: m.StereoFrame, disp: m.Disparity, cfg: FphtConfig) -> tuple[dict, dict[str, Diagnostics]]:
     """Stixel columns in input pixels and the detector's counts per band ("far", "near" or "all")."""
     if disp.far_disparity is not None:
-        return detect_bands(frame.left, frame.right, disp.disparity, disp.camera, disp.far_disparity,
-                            disp.far_row0, frame.camera, cfg)
+        cols, diag = detect_bands(frame.left, frame.right, disp.disparity, disp.camera, disp.far_disparity,
+                                  disp.far_row0, frame.camera, cfg)
+        diag["far"].grey_input = int(grey_only(frame, disp, cfg))
+        return cols, diag
     d = disp.disparity.astype("float32")
     if d.shape != (disp.camera.height, disp.camera.width):
         raise ValueError(f"disparity {d.shape} does not match its camera {(disp.camera.height, disp.camera.width)}")
-    cols, diag = detect_grid(*prepare_images(frame.left, frame.right, d.shape), d, disp.camera, cfg)
+    chroma = None
+    if cfg.chroma == "all" and not grey_only(frame, disp, cfg):
+        chroma = chroma_pairs(*(resize_to(img, d.shape[1], d.shape[0]) for img in (frame.left, frame.right)))
+    cols, diag = detect_grid(*prepare_images(frame.left, frame.right, d.shape), d, disp.camera, cfg, chroma=chroma)
+    diag.grey_input = int(grey_only(frame, disp, cfg))
     return scale_columns(cols, frame.camera.width / disp.camera.width), {"all": diag}
 
 

@@ -94,7 +94,7 @@ def test_an_unusable_cache_falls_back_to_the_pngs(tmp_path):
     _folder(tmp_path / "laf", n=2)
     blocker = tmp_path / "not-a-dir"
     blocker.write_text("a file where the cache folder should be")
-    cfg = CameraConfig(source=f"laf:{tmp_path / 'laf'}:test", frame_cache_dir=str(blocker))
+    cfg = CameraConfig(source=f"laf:{tmp_path / 'laf'}:test", frame_cache_dir=str(blocker), right_grey=True)
     src = LafSource(f"{tmp_path / 'laf'}:test", cfg)
     try:
         frame = src.load(0, truth=True)

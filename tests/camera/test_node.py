@@ -53,9 +53,9 @@ def test_laf_folder_is_published_in_order_with_ground_truth_apart(tmp_path, rout
     sources = [f.header.source for f in got[:6]]
     assert len(set(sources)) == 3  # looping over the three frames
     assert got[0].camera.width == 128
-    # the right image comes grey, exactly as the matchers make it grey
-    assert got[0].left.shape == (cam.height, cam.width, 3) and got[0].right.shape == (cam.height, cam.width)
-    np.testing.assert_array_equal(got[0].right, to_grey(np.asarray(got[0].left)))  # left == right here
+    # both images come in colour by default (FPHT tests chroma, services/fpht/chroma.py)
+    assert got[0].left.shape == got[0].right.shape == (cam.height, cam.width, 3)
+    np.testing.assert_array_equal(got[0].right, got[0].left)  # left == right here
     by_id = {t.header.frame_id: t for t in truths}
     common = [f for f in got if f.header.frame_id in by_id]
     assert common and all(by_id[f.header.frame_id].header == f.header for f in common)
@@ -79,7 +79,7 @@ def test_ground_truth_is_not_published_without_a_subscriber_or_when_off(tmp_path
     ssub = session.declare_subscriber(streams.pattern("ego", "status", service="camera"), on_status)
     try:
         procs.lostcargo("camera", "service", "camera", "--connect", router, "--source", f"laf:{tmp_path / 'laf'}:test",
-                        "--rate", "20", "--loop", "--set", "right_grey=false",
+                        "--rate", "20", "--loop", "--set", "right_grey=true",
                         env={"LOSTCARGO_STATE_DIR": str(tmp_path / "state")})
         wait_for(lambda: any(s.frames_out >= 5 for s in statuses), timeout=30, what="5 frames published")
         got, sub = _collect(session)
@@ -87,12 +87,14 @@ def test_ground_truth_is_not_published_without_a_subscriber_or_when_off(tmp_path
         sub.undeclare()
     finally:
         ssub.undeclare()
-    assert got[0].right.shape == (cam.height, cam.width, 3)  # colour when asked for
+    # grey when asked for, exactly as the matchers make it grey (left == right here)
+    assert got[0].right.shape == (cam.height, cam.width)
+    np.testing.assert_array_equal(got[0].right, to_grey(np.asarray(got[0].left)))
     last = statuses[-1].extra
     assert "camera.truth" not in last["bytes_out"] and last["bytes_out"]["camera.frame"] > 0
     # the truth PNGs were never decoded: nobody subscribed to camera.truth
     cache = tmp_path / "state" / "frame-cache"
-    assert list(cache.rglob("*.left.npy")) and list(cache.rglob("*.right.npy"))
+    assert list(cache.rglob("*.left.npy")) and list(cache.rglob("*.right_grey.npy"))
     assert not list(cache.rglob("*.labels.*")) and not list(cache.rglob("*.instances.*"))
 
 
@@ -112,7 +114,7 @@ def test_synthetic_frames_are_rendered_ahead_and_loop(tmp_path, router, procs, s
         wait_for(lambda: len(got) >= 6, timeout=120, what="6 synthetic frames")
     finally:
         sub.undeclare()
-    assert got[0].left.shape == (64, 128, 3) and got[0].right.shape == (64, 128)
+    assert got[0].left.shape == got[0].right.shape == (64, 128, 3)
     assert (tmp_path / "synth-cache").is_dir()
 
 

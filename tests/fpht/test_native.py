@@ -57,10 +57,60 @@ def test_the_far_band_decides_with_its_own_gamma():
 def test_a_cluster_of_weak_points_is_decided_by_its_sum():
     """No patch on the box reaches T = 45, yet its points together do: the cluster's evidence is
     the sum of its patches' statistics (FphtConfig.min_cluster_t_sum)."""
-    r, _, _, m = run("box5", gamma_far=45.0, min_cluster_t_sum=0.0)
+    grey = dict(chroma="off")  # T of the grey test alone (the chroma channels add to it)
+    r, _, _, m = run("box5", gamma_far=45.0, min_cluster_t_sum=0.0, **grey)
     assert m.detected == set()
-    r, _, _, m = run("box5", gamma_far=4.0, min_cluster_t_sum=45.0)
+    r, _, _, m = run("box5", gamma_far=4.0, min_cluster_t_sum=45.0, **grey)
     assert m.detected == {r.objects[0]["instance_id"]} and m.n_fp == 0
+
+
+def _grey_as_the_plain_road(box, flat):
+    """The box scene's colour with the plain road's luminance: RGB + (Y_flat − Y_box) on every
+    channel keeps R − G and R + G − 2B and makes the grey image the empty road's."""
+    from services.stereo.sgm import to_grey
+
+    y = lambda img: to_grey(img).astype(np.float32)  # noqa: E731 (the matchers' own conversion)
+    return np.clip(np.rint(box.astype(np.float32) + (y(flat) - y(box))[..., None]), 0, 255).astype(np.uint8)
+
+
+def test_a_box_the_grey_images_do_not_show_is_found_in_colour():
+    """Cargo of the road's grey value but another colour: the grey test sees plain road, the
+    chroma channels (FphtConfig.chroma) see the box."""
+    import dataclasses
+
+    from services.stereo.sgm import to_grey
+
+    box, flat = scenes.scene_native("box5"), scenes.scene_native("flat")
+    frame, _ = scenes.native_messages("box5")
+    left, right = _grey_as_the_plain_road(box.left, flat.left), _grey_as_the_plain_road(box.right, flat.right)
+    assert np.abs(to_grey(left).astype(int) - to_grey(flat.left).astype(int)).max() <= 1  # no box in grey
+    frame = dataclasses.replace(frame, left=left, right=right)
+    disp = scenes._stereo_step(())(frame)
+    (obj,) = box.objects
+    found = {}
+    for chroma in ("off", "far"):
+        cols, diag = fpht_columns(frame, disp, FphtConfig(chroma=chroma))
+        found[chroma] = match_frame(cols, box.labels, box.instances, ignore_band_px(box.camera.fx))
+        assert (diag["far"].chroma_tested > 0) == (chroma == "far")
+    assert found["off"].detected == set()
+    assert found["far"].detected == {obj["instance_id"]} and found["far"].n_fp == 0
+
+
+def test_a_grey_right_image_is_tested_grey_and_counted():
+    from services.camera.laf import FrameRef, LafFrame
+    from services.camera.sources import stereo_message
+
+    frame, disp = scenes.native_messages("box5")
+    grey = stereo_message(LafFrame(ref=FrameRef("t", 0, 0), left=frame.left, right=frame.right, camera=frame.camera),
+                          0, 0, right_grey=True)
+    assert grey.right.ndim == 2
+    cols, diag = fpht_columns(grey, disp, FphtConfig(chroma="far"))
+    off, _ = fpht_columns(frame, disp, FphtConfig(chroma="off"))
+    assert diag["far"].grey_input == 1 and diag["far"].chroma_tested == 0
+    for k in ("u", "v_top", "v_bottom", "disparity"):
+        np.testing.assert_array_equal(cols[k], off[k])
+    _, colour = fpht_columns(frame, disp, FphtConfig(chroma="far"))
+    assert colour["far"].grey_input == 0
 
 
 def test_the_far_band_leaves_nearer_surfaces_to_the_near_band():

@@ -67,7 +67,9 @@ def detect_bands(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, cam
     # the far band's SGM range ends near the road's disparity at its last row: nearer surfaces
     # (cars reaching up into its rows) read as that value there
     far_max = float(road_disparity(np.array([v1 - far_row0 - 1]), far_camera)[0]) if cfg.far_range_limit else None
-    far_chroma = chroma_pairs(left[far_row0:v1], right[far_row0:v1]) if colour and cfg.chroma != "off" else None
+    far_chroma = None
+    if colour and cfg.chroma != "off":
+        far_chroma = chroma_pairs(left[far_row0:v1], right[far_row0:v1], cfg.chroma_axes)
     far_cols, far_diag = detect_grid(gl[far_row0:v1].astype(np.float32), gr[far_row0:v1].astype(np.float32),
                                      far, far_camera, far_cfg, max_disparity=far_max, chroma=far_chroma)
     far_cols = _shift_rows(far_cols, far_row0)
@@ -80,7 +82,8 @@ def detect_bands(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, cam
     near_cfg = band_cfg.model_copy(update={"stixel_width_px": max(int(round(cfg.stixel_width_px * s)), 1)})
     near_chroma = None
     if colour and cfg.chroma == "all":
-        near_chroma = chroma_pairs(*(resize_to(img, camera.width, camera.height)[n0:] for img in (left, right)))
+        near_chroma = chroma_pairs(*(resize_to(img, camera.width, camera.height)[n0:] for img in (left, right)),
+                                   axes=cfg.chroma_axes)
     near_cols, near_diag = detect_grid(pl, pr, disparity[n0:], crop_camera(camera, n0, camera.height), near_cfg,
                                        chroma=near_chroma)
     near_cols = scale_columns(_shift_rows(near_cols, n0), 1.0 / s)

@@ -4,16 +4,17 @@ A piece of cargo can have the grey value of the road behind it and still differ 
 teal crate on brown asphalt): on the grey images both hypotheses then fit equally well and T
 stays near 0. With sensor noise independent per colour channel, the log-likelihood ratio of a
 patch over several channels is the sum of the channels' ratios, so T = Σ_c T_c. The channels
-are grey (luminance, the test as it was) and two opponent-colour differences,
+are grey (luminance, the test as it was) and opponent-colour differences,
 
-    C1 = (R − G)/√2,  C2 = (R + G − 2B)/√6,
+    C1 = (R − G)/√2 (red–green, "rg"),  C2 = (R + G − 2B)/√6 (blue–yellow, "by"),
 
 which carry no luminance: on a grey road they are nearly flat, most of their patches fail the
 texture test and cost almost nothing; where they are textured, it is colour the grey test
 cannot see. Each channel has its own noise σ (estimated per frame) and its own best offsets α:
 the sum is a generalised likelihood ratio with per-channel nuisance parameters, a little more
 generous on noise than one shared α, which γ and the cluster rules absorb (chosen on held-out
-frames, services/fpht/MODEL.md §11).
+frames, services/fpht/MODEL.md §11). Either axis can be left out (FphtConfig.chroma_axes), each
+costing about as much as the other.
 """
 
 from __future__ import annotations
@@ -23,25 +24,28 @@ import numpy as np
 from services.fpht.hypotheses import PatchStats
 from services.stereo.sgm import pair_scale
 
-_C1 = np.array([1.0, -1.0, 0.0], np.float32) / np.float32(np.sqrt(2.0))
-_C2 = np.array([1.0, 1.0, -2.0], np.float32) / np.float32(np.sqrt(6.0))
+# the opponent axes by name: red–green C1 and blue–yellow C2 (FphtConfig.chroma_axes)
+AXES = {
+    "rg": np.array([1.0, -1.0, 0.0], np.float32) / np.float32(np.sqrt(2.0)),
+    "by": np.array([1.0, 1.0, -2.0], np.float32) / np.float32(np.sqrt(6.0)),
+}
 
 
-def opponent_channels(rgb: np.ndarray) -> list[np.ndarray]:
-    """(H, W, 3) RGB (any numeric dtype) → [C1, C2], two (H, W) float32 images in grey levels."""
+def opponent_channels(rgb: np.ndarray, axes=("rg", "by")) -> list[np.ndarray]:
+    """(H, W, 3) RGB (any numeric dtype) → one (H, W) float32 image in grey levels per axis."""
     if rgb.ndim != 3 or rgb.shape[2] != 3:
         raise ValueError(f"chroma needs an (H, W, 3) RGB image, got shape {rgb.shape}")
     x = np.asarray(rgb, np.float32)
-    return [np.ascontiguousarray(x @ _C1), np.ascontiguousarray(x @ _C2)]
+    return [np.ascontiguousarray(x @ AXES[a]) for a in axes]
 
 
-def chroma_pairs(left: np.ndarray, right: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
-    """(left, right) pairs of both chroma channels of an RGB image pair (8 or 16 bit; 16-bit
-    brought to 8-bit grey levels with the pair's common scale, as the grey images are)."""
+def chroma_pairs(left: np.ndarray, right: np.ndarray, axes=("rg", "by")) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(left, right) pairs of the chroma channels ``axes`` of an RGB image pair (8 or 16 bit;
+    16-bit brought to 8-bit grey levels with the pair's common scale, as the grey images are)."""
     scale = pair_scale(left, right)
     if scale is not None:
         left, right = left * np.float32(scale), right * np.float32(scale)
-    return list(zip(opponent_channels(left), opponent_channels(right)))
+    return list(zip(opponent_channels(left, axes), opponent_channels(right, axes)))
 
 
 def add_channel(a: PatchStats, b: PatchStats) -> PatchStats:

@@ -45,6 +45,13 @@ class FphtConfig(BaseModel):
                     "held-out frames (services/fpht/MODEL.md §11): data/tune2048 FPHT 55.6 → 60.3 % at 0.375 → "
                     "0.425 FP per frame, data/valB2048 59.1 % at 0.333 either way; 'all' adds stixels beside "
                     "near obstacles (valB2048 0.50 FP per frame)")
+    chroma_axes: list[Literal["rg", "by"]] = Field(
+        ["rg", "by"], min_length=1,
+        description="the opponent-colour channels chroma tests: 'rg' (R − G)/√2, 'by' (R + G − 2B)/√6. On "
+                    "data/tune2048 and data/valB2048 'by' alone finds what both find at half the cost; on two "
+                    "further held-out sets rendered to decide it (data/tune2048b, data/valB2048b) both give "
+                    "53.3 % / 0.625 and 62.5 % / 0.875 FP per frame, 'by' alone 53.3 % / 0.562 and 58.3 % / 0.875 "
+                    "(services/fpht/MODEL.md §11)")
     presmooth_sigma_px: float = Field(1.0, ge=0, le=4, description="Gaussian blur of both images before matching, px")
     compiled: bool = Field(True, description="run the hypothesis sweeps with the numba kernels (services/fpht/"
                                              "kernels.py); False: the vectorised numpy code (same values to "

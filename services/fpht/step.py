@@ -38,7 +38,8 @@ def fpht_columns(frame: m.StereoFrame, disp: m.Disparity, cfg: FphtConfig) -> tu
         raise ValueError(f"disparity {d.shape} does not match its camera {(disp.camera.height, disp.camera.width)}")
     chroma = None
     if cfg.chroma == "all" and not grey_only(frame, disp, cfg):
-        chroma = chroma_pairs(*(resize_to(img, d.shape[1], d.shape[0]) for img in (frame.left, frame.right)))
+        chroma = chroma_pairs(*(resize_to(img, d.shape[1], d.shape[0]) for img in (frame.left, frame.right)),
+                              axes=cfg.chroma_axes)
     cols, diag = detect_grid(*prepare_images(frame.left, frame.right, d.shape), d, disp.camera, cfg, chroma=chroma)
     diag.grey_input = int(grey_only(frame, disp, cfg))
     return scale_columns(cols, frame.camera.width / disp.camera.width), {"all": diag}

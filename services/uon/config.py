@@ -68,11 +68,14 @@ class UonConfig(BaseModel):
                                                  "(0.5 = the paper's median; 0.75 keeps stixels tight on small "
                                                  "obstacles, chosen on held-out training frames, models/MODEL_CARD.md)")
     min_rows: int = Field(1, ge=1, le=256, description="shortest UON stixel kept, rows at input_width")
-    min_confidence: float = Field(0.7, ge=0.0, le=1.0,
+    min_confidence: float = Field(0.8, ge=0.0, le=1.0,
                                   description="UON stixels whose mean p(obstacle) is lower are dropped "
-                                              "(0 = the paper's argmax-only rule; 0.7 chosen with the geometric "
-                                              "check below by Fusion-Prob on data/tune2048, rendered with training "
-                                              "seeds and never trained on, models/MODEL_CARD.md)")
+                                              "(0 = the paper's argmax-only rule). 0.8 chosen with the fusion's "
+                                              "p_thresh by Fusion-Prob at <= 0.5 FP per frame on held-out renders "
+                                              "never trained on (python -m services.fusion.tune --uon-confidences "
+                                              "0.7,0.8,0.9): data/tune2048 54.0 -> 61.9 %, data/tune2048b 53.3 -> "
+                                              "56.7 %, style B the same detection at fewer false positives (0.7 "
+                                              "was chosen before FPHT read colour; models/MODEL_CARD.md)")
     verify_min_t: float | None = Field(
         2.0, description="UON stixels whose box does not fit an upright plane clearly better than the road plane "
                          "on the image intensities (T <= this) are dropped (services/uon/verify.py; None = no "

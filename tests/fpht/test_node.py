@@ -93,3 +93,33 @@ def test_empty_input_still_produces_an_empty_frame():
     node.handle("stereo.disparity", dmsg)
     (out,) = session.of("fpht/stixels", m.StixelFrame)
     assert len(out) == 0 and out.header.frame_id == 6
+
+
+def test_frames_tested_grey_although_chroma_is_on_are_counted_in_the_status():
+    """One grid (no far band) tests chroma only with chroma="all"; a grey right image then counts."""
+    from services.stereo.sgm import to_grey
+
+    session = RecordingSession()
+    node = FphtNode(session, config=FphtConfig(chroma="all"))
+    node.setup()
+    frame, dmsg = _pair(5)
+    node.handle("stereo.frame", frame)
+    node.handle("stereo.disparity", dmsg)
+    assert node.status_extra()["grey_only_frames"] == 0  # colour pair: tested in colour
+    frame, dmsg = _pair(6)
+    grey = m.StereoFrame(header=frame.header, camera=frame.camera, left=frame.left, right=to_grey(frame.right))
+    node.handle("stereo.frame", grey)
+    node.handle("stereo.disparity", dmsg)
+    assert len(session.of("fpht/stixels", m.StixelFrame)) == 2  # still published, tested grey
+    assert node.status_extra()["grey_only_frames"] == 1
+    node.config = FphtConfig(chroma="off")
+    node.handle("stereo.frame", _renumbered(grey, 7))
+    node.handle("stereo.disparity", _renumbered(dmsg, 7))
+    assert node.status_extra()["grey_only_frames"] == 1  # grey by choice is not counted
+
+
+def _renumbered(msg, fid):
+    """The message again under another frame id."""
+    import dataclasses
+
+    return dataclasses.replace(msg, header=m.Header("synth", fid, 5))

@@ -79,7 +79,12 @@ def detect_bands(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, cam
     pl = resize_to(gl, camera.width, camera.height)[n0:].astype(np.float32)
     pr = resize_to(gr, camera.width, camera.height)[n0:].astype(np.float32)
     # one stixel width in input pixels for both bands: the near band's grid is s times coarser
-    near_cfg = band_cfg.model_copy(update={"stixel_width_px": max(int(round(cfg.stixel_width_px * s)), 1)})
+    near_update = {"stixel_width_px": max(int(round(cfg.stixel_width_px * s)), 1)}
+    if cfg.near_min_stixel_t_sum is not None:
+        near_update["min_stixel_t_sum"] = cfg.near_min_stixel_t_sum
+    if cfg.near_min_cluster_points is not None:
+        near_update["min_cluster_points"] = cfg.near_min_cluster_points
+    near_cfg = band_cfg.model_copy(update=near_update)
     near_chroma = None
     if colour and cfg.chroma == "all":
         near_chroma = chroma_pairs(*(resize_to(img, camera.width, camera.height)[n0:] for img in (left, right)),

@@ -196,6 +196,17 @@ class FphtConfig(BaseModel):
                                             description="column band of one far-band stixel, input px (its "
                                                         "obstacles are a few px wide: an 8 px band holds half of "
                                                         "a 6 px box); None: stixel_width_px")
+    near_min_stixel_t_sum: float | None = Field(
+        30.0, ge=0, le=1e7,
+        description="min_stixel_t_sum in the near band, where obstacles span many patches (None: "
+                    "min_stixel_t_sum). With near_min_cluster_points 3, on four held-out sets the same detection "
+                    "at fewer false positives per frame: data/tune2048 0.425 -> 0.350, data/valB2048 0.333 -> "
+                    "0.250, data/tune2048b 0.625 -> 0.375, data/valB2048b 0.875 -> 0.375 (50 loses an instance "
+                    "out of style); the ones removed were single points on marking edges and strips beside "
+                    "near obstacles")
+    near_min_cluster_points: int | None = Field(
+        3, ge=1, le=1000, description="min_cluster_points in the near band (None: min_cluster_points); 3 alone: "
+                                      "0.375, 0.333, 0.375 and 0.688 FP per frame on those sets, the same detection")
     min_disparity_px: float = Field(1.0, ge=0, le=512, description="obstacle points nearer the horizon are ignored")
 
     @model_validator(mode="after")

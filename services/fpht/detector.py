@@ -130,25 +130,6 @@ def evaluate_patches(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
     ``left``, ``right``: grey float32 images already at the disparity's size; ``chroma``: further
     (left, right) channel pairs of the same size (services.fpht.chroma.opponent_channels), each
     tested like the grey pair, their statistics added (services.fpht.chroma.add_channel).
-    """
-    grid, stats = _evaluate_channel(left, right, disparity, camera, cfg, sums, skip)
-    chroma_tested = np.zeros(grid.shape, bool)
-    for cl, cr in chroma or ():
-        _, st = _evaluate_channel(cl, cr, disparity, camera, cfg, sums, skip)
-        chroma_tested |= st.valid
-        stats = add_channel(stats, st)
-    return grid, stats, int(chroma_tested.sum())
-
-
-def _evaluate_channel(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, camera: CameraModel,
-                      cfg: FphtConfig, sums: tuple[np.ndarray, np.ndarray] | None = None,
-                      skip: np.ndarray | None = None) -> tuple[Grid, PatchStats]:
-    """Grid and per-patch statistics of one channel pair (float32, at the disparity's size).
-
-    With ``cfg.interleave`` the grid's even columns are tested first; the odd columns only in
-    the grid rows and beside the columns where an even-column patch is a candidate (first-stage
-    T > γ − refine_margin). Untested patches are left out (valid False, T = 0). Obstacles span
-    several patches, so this halves the work on a frame with few candidates and loses little.
     ``sums``: :func:`_valid_sums` on this grid (:func:`patch_grid`), when the caller has them.
     ``skip``: (Gi, Gj) bool, patches not to test (:func:`on_tall_patches`).
     """
@@ -156,7 +137,27 @@ def _evaluate_channel(left: np.ndarray, right: np.ndarray, disparity: np.ndarray
     skip = np.zeros(grid.shape, bool) if skip is None else skip
     alpha0 = initial_disparity(disparity, grid, camera, cfg.init_valid_fraction, cfg.compiled, sums)
     if len(grid.v_s) == 0 or len(grid.u_s) == 0:
-        return grid, _empty_stats(grid, alpha0)
+        return grid, _empty_stats(grid, alpha0), 0
+    stats = _evaluate_channel(left, right, grid, alpha0, camera, cfg, skip)
+    chroma_tested = np.zeros(grid.shape, bool)
+    for cl, cr in chroma or ():
+        st = _evaluate_channel(cl, cr, grid, alpha0, camera, cfg, skip)
+        chroma_tested |= st.valid
+        stats = add_channel(stats, st)
+    return grid, stats, int(chroma_tested.sum())
+
+
+def _evaluate_channel(left: np.ndarray, right: np.ndarray, grid: Grid, alpha0: np.ndarray, camera: CameraModel,
+                      cfg: FphtConfig, skip: np.ndarray) -> PatchStats:
+    """Per-patch statistics of one channel pair (float32, at the disparity's size) on a non-empty
+    ``grid`` (:func:`patch_grid`) from the initial disparities ``alpha0``.
+
+    With ``cfg.interleave`` the grid's even columns are tested first; the odd columns only in
+    the grid rows and beside the columns where an even-column patch is a candidate (first-stage
+    T > γ − refine_margin). Untested patches are left out (valid False, T = 0). Obstacles span
+    several patches, so this halves the work on a frame with few candidates and loses little.
+    ``skip``: (Gi, Gj) bool, patches not to test (:func:`on_tall_patches`).
+    """
     prepared = prepare(left, right, int(grid.v_s.min()), presmooth_sigma=cfg.presmooth_sigma_px,
                        phases=cfg.subpixel_phases, interpolation=cfg.interpolation, sigma=cfg.noise_sigma,
                        sigma_min=cfg.noise_sigma_min)
@@ -167,7 +168,7 @@ def _evaluate_channel(left: np.ndarray, right: np.ndarray, disparity: np.ndarray
                                           cfg.free_inclination_samples))
     slant = cfg.slant_scale * road_slant(camera)
     if not cfg.interleave or len(grid.u_s) < 3:
-        return grid, patch_statistics(left, right, grid, alpha0, slant, skip=skip, **kw)
+        return patch_statistics(left, right, grid, alpha0, slant, skip=skip, **kw)
     even = Grid(grid.v_s, grid.u_s[::2], grid.size)
     st_even = patch_statistics(left, right, even, alpha0[:, ::2], slant, skip=skip[:, ::2], **kw)
     out = _empty_stats(grid, alpha0, st_even.sigma)
@@ -184,7 +185,7 @@ def _evaluate_channel(left: np.ndarray, right: np.ndarray, disparity: np.ndarray
         st_odd = patch_statistics(left, right, Grid(grid.v_s[rows], grid.u_s[odd], grid.size),
                                   alpha0[np.ix_(rows, odd)], slant, skip=skip[np.ix_(rows, odd)], **kw)
         _put(out, st_odd, rows, odd)
-    return grid, out
+    return out
 
 
 _STAT_FIELDS = ("t", "ssd_f", "ssd_o", "alpha_f", "alpha_o", "energy", "valid", "sigma_r2")

@@ -36,12 +36,13 @@ def fpht_columns(frame: m.StereoFrame, disp: m.Disparity, cfg: FphtConfig) -> tu
     d = disp.disparity.astype("float32")
     if d.shape != (disp.camera.height, disp.camera.width):
         raise ValueError(f"disparity {d.shape} does not match its camera {(disp.camera.height, disp.camera.width)}")
+    grey = grey_only(frame, disp, cfg)
     chroma = None
-    if cfg.chroma == "all" and not grey_only(frame, disp, cfg):
+    if cfg.chroma == "all" and not grey:
         chroma = chroma_pairs(*(resize_to(img, d.shape[1], d.shape[0]) for img in (frame.left, frame.right)),
                               axes=cfg.chroma_axes)
     cols, diag = detect_grid(*prepare_images(frame.left, frame.right, d.shape), d, disp.camera, cfg, chroma=chroma)
-    diag.grey_input = int(grey_only(frame, disp, cfg))
+    diag.grey_input = int(grey)
     return scale_columns(cols, frame.camera.width / disp.camera.width), {"all": diag}
 
 

@@ -208,6 +208,13 @@ class FphtConfig(BaseModel):
         3, ge=1, le=1000, description="min_cluster_points in the near band (None: min_cluster_points); 3 alone: "
                                       "0.375, 0.333, 0.375 and 0.688 FP per frame on those sets, the same detection")
     min_disparity_px: float = Field(1.0, ge=0, le=512, description="obstacle points nearer the horizon are ignored")
+    reverse_test: bool = Field(
+        True,
+        description="test every obstacle point the other way round as well (the right patch explained in the left "
+                    "image, services/fpht/reverse.py) and keep it only where that statistic also exceeds the band's "
+                    "γ. On four held-out sets the same detection at fewer false positives per frame: data/tune2048 "
+                    "0.350 -> 0.225, data/valB2048 0.250 either way, data/tune2048b 0.375 -> 0.312, data/valB2048b "
+                    "0.375 -> 0.250 (services/fpht/MODEL.md §12)")
 
     @model_validator(mode="after")
     def _check(self) -> "FphtConfig":

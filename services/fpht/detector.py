@@ -22,6 +22,7 @@ from services.fpht.chroma import add_channel
 from services.fpht.clusters import label_clusters
 from services.fpht.config import FphtConfig
 from services.fpht.hypotheses import Grid, PatchStats, integral_sums, make_grid, patch_statistics, prepare
+from services.fpht.reverse import reverse_statistic
 from services.fpht.visibility import hidden_behind_nearer, hidden_share, tall_share, tall_surface_mask
 from services.stereo.sgm import pair_to_grey, resize_to
 
@@ -422,6 +423,7 @@ class Diagnostics:
     stixels: int = 0
     chroma_tested: int = 0  # patches also tested on a chroma channel (services.fpht.chroma)
     grey_input: int = 0  # band runs that wanted chroma but got a grey image (the camera's right_grey)
+    inconsistent: int = 0  # obstacle points left out by the reverse test (services.fpht.reverse)
 
     def __add__(self, other: "Diagnostics") -> "Diagnostics":
         return Diagnostics(*(getattr(self, f.name) + getattr(other, f.name) for f in fields(self)))
@@ -508,10 +510,23 @@ def detect_grid(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, came
             hid = behind > cfg.max_hidden_share
             untestable[pi[hid], pj[hid]] = True
             points[pi[hid], pj[hid]] = False
+    inconsistent = np.zeros(grid.shape, bool)
+    kept = _kept_points(points, stats, cfg) if cfg.reverse_test and points.any() else None
+    if kept is not None:
+        # only the points of clusters the cluster rules keep: losing points never lets a cluster
+        # pass that failed (its sums only shrink), so testing the others would change nothing
+        pi, pj = kept[0], kept[1]
+        t_r = reverse_statistic([(left, right), *(chroma or ())], grid.v_s[pi], grid.u_s[pj], grid.size,
+                                stats.alpha_o[pi, pj], camera, presmooth_sigma=cfg.presmooth_sigma_px,
+                                sigma=cfg.noise_sigma, sigma_min=cfg.noise_sigma_min,
+                                model_sigma_px=cfg.model_sigma_px, min_texture_snr=cfg.min_texture_snr)
+        bad = ~(t_r > cfg.gamma)  # the forward test's threshold (obstacle_points)
+        inconsistent[pi[bad], pj[bad]] = True
+        points &= ~inconsistent
     cols = stixels_from_points(points, stats, grid, camera, cfg, disparity.shape, disparity)
     diag = Diagnostics(patches=int(grid.shape[0] * grid.shape[1]), tested=int(stats.valid.sum()), on_tall=int(skip.sum()),
                        untestable=int(untestable.sum()), nearer=int(nearer.sum()), points=int(points.sum()),
-                       stixels=len(cols["u"]), chroma_tested=chroma_tested)
+                       stixels=len(cols["u"]), chroma_tested=chroma_tested, inconsistent=int(inconsistent.sum()))
     return cols, diag
 
 

@@ -1,0 +1,86 @@
+"""The reverse test (services/fpht/reverse.py) on rendered scenes at the camera's resolution.
+
+A box stands off the road: its right-image patch, sent back to the left image by the road plane,
+lands beside the box, so the reverse statistic is as large as the forward one. Paint and shadow lie
+on the road: the road plane explains their right-image patch in the left image, T_r ≤ 0, whatever
+obstacle disparity a forward test might have claimed for them.
+"""
+
+import numpy as np
+import pytest
+
+from services.common.geometry import road_disparity
+from services.eval.metric import ignore_band_px, match_frame
+from services.fpht.config import FphtConfig
+from services.fpht.reverse import reverse_statistic
+from services.fpht.step import fpht_columns
+from services.stereo.sgm import to_grey
+from tests.fpht import scenes
+
+pytestmark = pytest.mark.slow
+
+P = 8
+
+
+def _patches_over(name):
+    """Patch corners (every 2 px) over where the scene differs from the plain road, and its rows."""
+    r = scenes.scene_native(name)
+    plain = scenes.scene_native("flat").left.astype(np.int16)
+    rows, cols = np.nonzero(np.abs(r.left.astype(np.int16) - plain).max(axis=2) > 6)
+    vs, us = np.meshgrid(np.arange(rows.min() - P // 2, rows.max() - P // 2 + 1, 2),
+                         np.arange(cols.min() - P // 2, cols.max() - P // 2 + 1, 2), indexing="ij")
+    return r, vs.ravel(), us.ravel(), rows.max()
+
+
+def _reverse(r, vs, us, alpha):
+    grey = [(to_grey(r.left).astype(np.float32), to_grey(r.right).astype(np.float32))]
+    return reverse_statistic(grey, vs, us, P, np.full(len(vs), alpha, np.float32), r.camera,
+                             model_sigma_px=FphtConfig().model_sigma_px)
+
+
+def test_a_box_passes_the_reverse_test_at_its_own_disparity():
+    r, vs, us, _ = _patches_over("box5")
+    (obj,) = r.objects
+    alpha = float(np.median(r.disparity[r.instances == obj["instance_id"]]))
+    t = _reverse(r, vs, us, alpha)
+    assert t.max() > 16.0  # the sensitive γ of tests/fpht/test_native.py
+
+
+@pytest.mark.parametrize("name", ["mark5", "shadow5"])
+def test_paint_and_shadow_fail_it_at_any_nearby_obstacle_disparity(name):
+    """An obstacle plane standing where the paint lies (the road's disparity at its lowest row) or a
+    little nearer: the road plane explains the right image at least as well in every patch."""
+    r, vs, us, bottom = _patches_over(name)
+    d = float(road_disparity(np.array([bottom]), r.camera)[0])
+    for alpha in (d, d + 0.5):
+        assert _reverse(r, vs, us, alpha).max() < 1.0
+
+
+def test_the_box_is_still_found():
+    r = scenes.scene_native("box5")
+    frame, disp = scenes.native_messages("box5")
+    (obj,) = r.objects
+    for on in (True, False):
+        cols, _ = fpht_columns(frame, disp, FphtConfig(reverse_test=on, gamma=16.0, gamma_far=16.0))
+        m = match_frame(cols, r.labels, r.instances, ignore_band_px(r.camera.fx))
+        assert m.detected == {obj["instance_id"]} and m.n_fp == 0
+
+
+def test_the_points_it_removes_are_counted():
+    """At a permissive working point the plain road scene gives points; those the reverse test
+    removes are exactly the difference in points, counted as inconsistent."""
+    loose = dict(gamma=2.0, gamma_far=2.0, min_cluster_t_sum=0.0, min_stixel_t_sum=0.0, near_min_stixel_t_sum=0.0,
+                 near_min_cluster_points=1)
+    frame, disp = scenes.native_messages("flat")
+    _, off = fpht_columns(frame, disp, FphtConfig(reverse_test=False, **loose))
+    _, on = fpht_columns(frame, disp, FphtConfig(reverse_test=True, **loose))
+    for band in ("far", "near"):
+        assert off[band].inconsistent == 0
+        assert on[band].points == off[band].points - on[band].inconsistent
+    assert on["far"].inconsistent + on["near"].inconsistent > 0
+
+
+def test_no_points_no_work():
+    r = scenes.scene_native("flat")
+    assert reverse_statistic([(r.left[..., 0].astype(np.float32), r.right[..., 0].astype(np.float32))],
+                             np.zeros(0, int), np.zeros(0, int), P, np.zeros(0), r.camera).shape == (0,)

@@ -210,10 +210,10 @@ class FphtConfig(BaseModel):
     min_disparity_px: float = Field(1.0, ge=0, le=512, description="obstacle points nearer the horizon are ignored")
     reverse_test: bool = Field(
         True,
-        description="test every obstacle point the other way round as well (the right patch explained in the left "
+        description="test every kept obstacle point the other way round as well (its right patch explained in the left "
                     "image, services/fpht/reverse.py) and keep it only where that statistic also exceeds the band's "
                     "γ. On four held-out sets the same detection at fewer false positives per frame: data/tune2048 "
-                    "0.350 -> 0.225, data/valB2048 0.250 either way, data/tune2048b 0.375 -> 0.312, data/valB2048b "
+                    "0.350 -> 0.275, data/valB2048 0.250 either way, data/tune2048b 0.375 -> 0.312, data/valB2048b "
                     "0.375 -> 0.250 (services/fpht/MODEL.md §12)")
 
     @model_validator(mode="after")

@@ -40,7 +40,7 @@ def bench_fpht_1024(frames: int = 20, repeats: int = 3, data: str | None = None)
             cpu.append((time.process_time() - c0) * 1e3)
             stixels.append(len(cols["u"]))
     left, right, disp, cam = inputs[0]
-    grid, _, _ = evaluate_patches(*prepare_images(left, right, disp.shape), disp, cam, cfg)
+    grid, _, _, _ = evaluate_patches(*prepare_images(left, right, disp.shape), disp, cam, cfg)
     return {
         "frames": len(inputs),
         "repeats": repeats,

@@ -22,7 +22,7 @@ from services.fpht.chroma import add_channel
 from services.fpht.clusters import label_clusters
 from services.fpht.config import FphtConfig
 from services.fpht.hypotheses import Grid, PatchStats, integral_sums, make_grid, patch_statistics, prepare
-from services.fpht.reverse import reverse_statistic
+from services.fpht.reverse import Channel, reverse_statistic
 from services.fpht.visibility import hidden_behind_nearer, hidden_share, tall_share, tall_surface_mask
 from services.stereo.sgm import pair_to_grey, resize_to
 
@@ -125,8 +125,10 @@ def _refine_above(cfg: FphtConfig) -> float | None:
 def evaluate_patches(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, camera: CameraModel,
                      cfg: FphtConfig, sums: tuple[np.ndarray, np.ndarray] | None = None,
                      skip: np.ndarray | None = None,
-                     chroma: list[tuple[np.ndarray, np.ndarray]] | None = None) -> tuple[Grid, PatchStats, int]:
-    """Grid, per-patch statistics and the number of patches tested in a chroma channel.
+                     chroma: list[tuple[np.ndarray, np.ndarray]] | None = None
+                     ) -> tuple[Grid, PatchStats, int, list[Channel]]:
+    """Grid, per-patch statistics, the number of patches tested in a chroma channel and each
+    channel's blurred images and σ for the reverse test (grey first; services.fpht.reverse).
 
     ``left``, ``right``: grey float32 images already at the disparity's size; ``chroma``: further
     (left, right) channel pairs of the same size (services.fpht.chroma.opponent_channels), each
@@ -138,18 +140,20 @@ def evaluate_patches(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
     skip = np.zeros(grid.shape, bool) if skip is None else skip
     alpha0 = initial_disparity(disparity, grid, camera, cfg.init_valid_fraction, cfg.compiled, sums)
     if len(grid.v_s) == 0 or len(grid.u_s) == 0:
-        return grid, _empty_stats(grid, alpha0), 0
-    stats = _evaluate_channel(left, right, grid, alpha0, camera, cfg, skip)
+        return grid, _empty_stats(grid, alpha0), 0, []
+    stats, ch = _evaluate_channel(left, right, grid, alpha0, camera, cfg, skip)
+    channels = [ch]
     chroma_tested = np.zeros(grid.shape, bool)
     for cl, cr in chroma or ():
-        st = _evaluate_channel(cl, cr, grid, alpha0, camera, cfg, skip)
+        st, ch = _evaluate_channel(cl, cr, grid, alpha0, camera, cfg, skip)
+        channels.append(ch)
         chroma_tested |= st.valid
         stats = add_channel(stats, st)
-    return grid, stats, int(chroma_tested.sum())
+    return grid, stats, int(chroma_tested.sum()), channels
 
 
 def _evaluate_channel(left: np.ndarray, right: np.ndarray, grid: Grid, alpha0: np.ndarray, camera: CameraModel,
-                      cfg: FphtConfig, skip: np.ndarray) -> PatchStats:
+                      cfg: FphtConfig, skip: np.ndarray) -> tuple[PatchStats, Channel]:
     """Per-patch statistics of one channel pair (float32, at the disparity's size) on a non-empty
     ``grid`` (:func:`patch_grid`) from the initial disparities ``alpha0``.
 
@@ -158,6 +162,7 @@ def _evaluate_channel(left: np.ndarray, right: np.ndarray, grid: Grid, alpha0: n
     T > γ − refine_margin). Untested patches are left out (valid False, T = 0). Obstacles span
     several patches, so this halves the work on a frame with few candidates and loses little.
     ``skip``: (Gi, Gj) bool, patches not to test (:func:`on_tall_patches`).
+    Returns the statistics and the channel's blurred images and σ for the reverse test.
     """
     prepared = prepare(left, right, int(grid.v_s.min()), presmooth_sigma=cfg.presmooth_sigma_px,
                        phases=cfg.subpixel_phases, interpolation=cfg.interpolation, sigma=cfg.noise_sigma,
@@ -169,7 +174,7 @@ def _evaluate_channel(left: np.ndarray, right: np.ndarray, grid: Grid, alpha0: n
                                           cfg.free_inclination_samples))
     slant = cfg.slant_scale * road_slant(camera)
     if not cfg.interleave or len(grid.u_s) < 3:
-        return patch_statistics(left, right, grid, alpha0, slant, skip=skip, **kw)
+        return patch_statistics(left, right, grid, alpha0, slant, skip=skip, **kw), Channel.of(prepared)
     even = Grid(grid.v_s, grid.u_s[::2], grid.size)
     st_even = patch_statistics(left, right, even, alpha0[:, ::2], slant, skip=skip[:, ::2], **kw)
     out = _empty_stats(grid, alpha0, st_even.sigma)
@@ -186,7 +191,7 @@ def _evaluate_channel(left: np.ndarray, right: np.ndarray, grid: Grid, alpha0: n
         st_odd = patch_statistics(left, right, Grid(grid.v_s[rows], grid.u_s[odd], grid.size),
                                   alpha0[np.ix_(rows, odd)], slant, skip=skip[np.ix_(rows, odd)], **kw)
         _put(out, st_odd, rows, odd)
-    return out
+    return out, Channel.of(prepared)
 
 
 _STAT_FIELDS = ("t", "ssd_f", "ssd_o", "alpha_f", "alpha_o", "energy", "valid", "sigma_r2")
@@ -472,7 +477,7 @@ def detect_grid(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, came
     needs_tall = cfg.skip_tall_share is not None or (cfg.visibility and cfg.tall_occluders_only)
     tall = tall_surfaces(disparity, camera, cfg, near_px) if needs_tall else None
     skip = on_tall_patches(tall, grid, cfg)
-    grid, stats, chroma_tested = evaluate_patches(left, right, disparity, camera, cfg, sums, skip, chroma)
+    grid, stats, chroma_tested, channels = evaluate_patches(left, right, disparity, camera, cfg, sums, skip, chroma)
     points = obstacle_points(stats, cfg)
     if cfg.min_sgm_valid_share > 0:
         # where SGM's left-right check fails the right camera mostly sees something else
@@ -516,9 +521,8 @@ def detect_grid(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, came
         # only the points of clusters the cluster rules keep: losing points never lets a cluster
         # pass that failed (its sums only shrink), so testing the others would change nothing
         pi, pj = kept[0], kept[1]
-        t_r = reverse_statistic([(left, right), *(chroma or ())], grid.v_s[pi], grid.u_s[pj], grid.size,
-                                stats.alpha_o[pi, pj], camera, presmooth_sigma=cfg.presmooth_sigma_px,
-                                sigma=cfg.noise_sigma, sigma_min=cfg.noise_sigma_min,
+        # on the forward test's own blurred images and noise σ of every channel
+        t_r = reverse_statistic(channels, grid.v_s[pi], grid.u_s[pj], grid.size, stats.alpha_o[pi, pj], camera,
                                 model_sigma_px=cfg.model_sigma_px, min_texture_snr=cfg.min_texture_snr)
         bad = ~(t_r > cfg.gamma)  # the forward test's threshold (obstacle_points)
         inconsistent[pi[bad], pj[bad]] = True

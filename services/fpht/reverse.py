@@ -23,12 +23,30 @@ point is kept where T_r, too, exceeds the band's γ (FphtConfig.reverse_test).
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import cv2
 import numpy as np
 
 from proto.messages import CameraModel
 from services.common.geometry import road_disparity
-from services.fpht.hypotheses import estimate_noise_sigma, refine_minimum
+from services.fpht.hypotheses import Prepared, refine_minimum
+
+
+class Channel(NamedTuple):
+    """One channel's images as the forward test prepared them: the blurred left image (rows row0 …
+    of it are read), the blurred right image's rows row0 …, and the channel's noise σ."""
+
+    left: np.ndarray
+    right: np.ndarray
+    row0: int
+    sigma: float
+
+    @classmethod
+    def of(cls, prepared: Prepared) -> "Channel":
+        """From :func:`services.fpht.hypotheses.prepare`'s output: its phase stack's phase 0 is the
+        blurred right image (copied, so that the other phases can be freed)."""
+        return cls(prepared.left, prepared.stack.images[0].copy(), prepared.stack.row0, prepared.sigma)
 
 
 def _windows(img: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
@@ -79,21 +97,20 @@ def _channel_statistic(left: np.ndarray, right: np.ndarray, rows: np.ndarray, co
     return (ssd_f_min - ssd_o[:, 0]) / sigma_r2, textured
 
 
-def reverse_statistic(channels: list[tuple[np.ndarray, np.ndarray]], v_s: np.ndarray, u_s: np.ndarray, size: int,
-                      alpha_o: np.ndarray, camera: CameraModel, *, presmooth_sigma: float = 1.0,
-                      sigma: float | None = None, sigma_min: float = 1.0, model_sigma_px: float = 0.0,
-                      min_texture_snr: float = 1.0, sweep_px: float = 1.0, step_px: float = 0.5) -> np.ndarray:
+def reverse_statistic(channels: list[Channel], v_s: np.ndarray, u_s: np.ndarray, size: int, alpha_o: np.ndarray,
+                      camera: CameraModel, *, model_sigma_px: float = 0.0, min_texture_snr: float = 1.0,
+                      sweep_px: float = 1.0, step_px: float = 0.5) -> np.ndarray:
     """(n,) reverse statistic T_r of n obstacle points (module docstring), summed over ``channels``.
 
     Args:
-        channels: (left, right) float32 (h, w) pairs of the grid's images, unblurred: grey first,
-            then any chroma channels (services.fpht.chroma). As forward, each channel's noise σ is
-            estimated on its left image (``sigma``: a fixed σ for all) and only channels in which the
-            right patch is textured (variance per pixel ≥ min_texture_snr·σ²) add their T_r.
-        v_s, u_s: (n,) top-left corners of the points' patches; size: the patch side P.
+        channels: each channel's images as the forward test prepared them (:class:`Channel`),
+            grey first, then any chroma channels (services.fpht.chroma). Only channels in which the right patch is textured
+            (variance per pixel ≥ min_texture_snr·σ²) add their T_r, as forward.
+        v_s, u_s: (n,) top-left corners of the points' patches (rows at or below the stacks' first
+            row); size: the patch side P.
         alpha_o: (n,) the points' obstacle disparities, px.
         camera: the rig of these images (the road plane's disparity per row).
-        presmooth_sigma, model_sigma_px: as the forward test (FphtConfig).
+        model_sigma_px: as the forward test (FphtConfig).
         sweep_px, step_px: the free-space offsets δ searched (a parabola through the best and its
             neighbours gives the minimum).
     """
@@ -106,15 +123,11 @@ def reverse_statistic(channels: list[tuple[np.ndarray, np.ndarray]], v_s: np.nda
     alpha = np.asarray(alpha_o, np.float32)
     d_row = np.maximum(road_disparity(rows, camera), 0.0).astype(np.float32)  # (n, P)
     deltas = np.arange(-sweep_px, sweep_px + step_px / 2, step_px, dtype=np.float32)
-    top = int(np.min(v_s))
     total = np.zeros(n)
-    for left, right in channels:
-        s = float(sigma) if sigma is not None else estimate_noise_sigma(left[top:])
-        s = max(s, sigma_min)
-        if presmooth_sigma > 0:
-            left, right = (cv2.GaussianBlur(np.ascontiguousarray(x, np.float32), (0, 0), presmooth_sigma,
-                                            borderType=cv2.BORDER_REPLICATE) for x in (left, right))
-        t, textured = _channel_statistic(left, right, rows, cols, alpha, d_row, deltas, s, model_sigma_px,
-                                         min_texture_snr)
+    for ch in channels:
+        if rows.min() < ch.row0:
+            raise ValueError(f"patch rows from {int(rows.min())} lie above the prepared rows ({ch.row0} …)")
+        t, textured = _channel_statistic(ch.left[ch.row0:], ch.right, rows - ch.row0, cols, alpha, d_row,
+                                         deltas, ch.sigma, model_sigma_px, min_texture_snr)
         total += np.where(textured, t, 0.0)
     return total.astype(np.float32)

@@ -12,7 +12,8 @@ import pytest
 from services.common.geometry import road_disparity
 from services.eval.metric import ignore_band_px, match_frame
 from services.fpht.config import FphtConfig
-from services.fpht.reverse import reverse_statistic
+from services.fpht.hypotheses import prepare
+from services.fpht.reverse import Channel, reverse_statistic
 from services.fpht.step import fpht_columns
 from services.stereo.sgm import to_grey
 from tests.fpht import scenes
@@ -32,10 +33,17 @@ def _patches_over(name):
     return r, vs.ravel(), us.ravel(), rows.max()
 
 
+def _prepared(r, top):
+    """The grey pair prepared from row ``top`` on as the forward test prepares it."""
+    cfg = FphtConfig()
+    return Channel.of(prepare(to_grey(r.left).astype(np.float32), to_grey(r.right).astype(np.float32), top,
+                   presmooth_sigma=cfg.presmooth_sigma_px, phases=cfg.subpixel_phases,
+                   interpolation=cfg.interpolation, sigma_min=cfg.noise_sigma_min))
+
+
 def _reverse(r, vs, us, alpha):
-    grey = [(to_grey(r.left).astype(np.float32), to_grey(r.right).astype(np.float32))]
-    return reverse_statistic(grey, vs, us, P, np.full(len(vs), alpha, np.float32), r.camera,
-                             model_sigma_px=FphtConfig().model_sigma_px)
+    return reverse_statistic([_prepared(r, int(vs.min()))], vs, us, P, np.full(len(vs), alpha, np.float32),
+                             r.camera, model_sigma_px=FphtConfig().model_sigma_px)
 
 
 def test_a_box_passes_the_reverse_test_at_its_own_disparity():
@@ -80,7 +88,9 @@ def test_the_points_it_removes_are_counted():
     assert on["far"].inconsistent + on["near"].inconsistent > 0
 
 
-def test_no_points_no_work():
+def test_no_points_no_work_and_rows_it_was_not_prepared_for_are_refused():
     r = scenes.scene_native("flat")
-    assert reverse_statistic([(r.left[..., 0].astype(np.float32), r.right[..., 0].astype(np.float32))],
-                             np.zeros(0, int), np.zeros(0, int), P, np.zeros(0), r.camera).shape == (0,)
+    prepared = [_prepared(r, 200)]
+    assert reverse_statistic(prepared, np.zeros(0, int), np.zeros(0, int), P, np.zeros(0), r.camera).shape == (0,)
+    with pytest.raises(ValueError, match="above the prepared rows"):
+        reverse_statistic(prepared, np.array([190]), np.array([300]), P, np.array([20.0]), r.camera)

@@ -127,8 +127,8 @@ def evaluate_patches(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
                      skip: np.ndarray | None = None,
                      chroma: list[tuple[np.ndarray, np.ndarray]] | None = None
                      ) -> tuple[Grid, PatchStats, int, list[Channel]]:
-    """Grid, per-patch statistics, the number of patches tested in a chroma channel and each
-    channel's blurred images and σ for the reverse test (grey first; services.fpht.reverse).
+    """Grid, per-patch statistics, the number of patches tested in a chroma channel and, with
+    ``cfg.reverse_test``, each channel's blurred images and σ for it (grey first; services.fpht.reverse).
 
     ``left``, ``right``: grey float32 images already at the disparity's size; ``chroma``: further
     (left, right) channel pairs of the same size (services.fpht.chroma.opponent_channels), each
@@ -142,18 +142,19 @@ def evaluate_patches(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
     if len(grid.v_s) == 0 or len(grid.u_s) == 0:
         return grid, _empty_stats(grid, alpha0), 0, []
     stats, ch = _evaluate_channel(left, right, grid, alpha0, camera, cfg, skip)
-    channels = [ch]
+    channels = [ch] if ch is not None else []
     chroma_tested = np.zeros(grid.shape, bool)
     for cl, cr in chroma or ():
         st, ch = _evaluate_channel(cl, cr, grid, alpha0, camera, cfg, skip)
-        channels.append(ch)
+        if ch is not None:
+            channels.append(ch)
         chroma_tested |= st.valid
         stats = add_channel(stats, st)
     return grid, stats, int(chroma_tested.sum()), channels
 
 
 def _evaluate_channel(left: np.ndarray, right: np.ndarray, grid: Grid, alpha0: np.ndarray, camera: CameraModel,
-                      cfg: FphtConfig, skip: np.ndarray) -> tuple[PatchStats, Channel]:
+                      cfg: FphtConfig, skip: np.ndarray) -> tuple[PatchStats, Channel | None]:
     """Per-patch statistics of one channel pair (float32, at the disparity's size) on a non-empty
     ``grid`` (:func:`patch_grid`) from the initial disparities ``alpha0``.
 
@@ -162,7 +163,8 @@ def _evaluate_channel(left: np.ndarray, right: np.ndarray, grid: Grid, alpha0: n
     T > γ − refine_margin). Untested patches are left out (valid False, T = 0). Obstacles span
     several patches, so this halves the work on a frame with few candidates and loses little.
     ``skip``: (Gi, Gj) bool, patches not to test (:func:`on_tall_patches`).
-    Returns the statistics and the channel's blurred images and σ for the reverse test.
+    Returns the statistics and, with ``cfg.reverse_test``, the channel's blurred images and σ for
+    the reverse test (else None: nothing is kept for it).
     """
     prepared = prepare(left, right, int(grid.v_s.min()), presmooth_sigma=cfg.presmooth_sigma_px,
                        phases=cfg.subpixel_phases, interpolation=cfg.interpolation, sigma=cfg.noise_sigma,
@@ -173,8 +175,9 @@ def _evaluate_channel(left: np.ndarray, right: np.ndarray, grid: Grid, alpha0: n
               free_slants=inclined_slants(camera, np.deg2rad(cfg.free_inclination_max_deg),
                                           cfg.free_inclination_samples))
     slant = cfg.slant_scale * road_slant(camera)
+    channel = Channel.of(prepared) if cfg.reverse_test else None
     if not cfg.interleave or len(grid.u_s) < 3:
-        return patch_statistics(left, right, grid, alpha0, slant, skip=skip, **kw), Channel.of(prepared)
+        return patch_statistics(left, right, grid, alpha0, slant, skip=skip, **kw), channel
     even = Grid(grid.v_s, grid.u_s[::2], grid.size)
     st_even = patch_statistics(left, right, even, alpha0[:, ::2], slant, skip=skip[:, ::2], **kw)
     out = _empty_stats(grid, alpha0, st_even.sigma)
@@ -191,7 +194,7 @@ def _evaluate_channel(left: np.ndarray, right: np.ndarray, grid: Grid, alpha0: n
         st_odd = patch_statistics(left, right, Grid(grid.v_s[rows], grid.u_s[odd], grid.size),
                                   alpha0[np.ix_(rows, odd)], slant, skip=skip[np.ix_(rows, odd)], **kw)
         _put(out, st_odd, rows, odd)
-    return out, Channel.of(prepared)
+    return out, channel
 
 
 _STAT_FIELDS = ("t", "ssd_f", "ssd_o", "alpha_f", "alpha_o", "energy", "valid", "sigma_r2")

@@ -80,7 +80,7 @@ def _channel_statistic(left: np.ndarray, right: np.ndarray, rows: np.ndarray, co
     K = len(deltas)
     a = alpha[:, None, None]
     ref = _windows(right, rows[:, :, None], cols[:, None, :] - a)  # R, (n, P, P)
-    own = _windows(left, rows[:, :, None], cols[:, None, :])
+    own = left[rows.astype(np.intp)[:, :, None], cols.astype(np.intp)[:, None, :]]  # the left patches themselves
     fc = cols[:, None, None, :] - a[:, None] + d_row[:, None, :, None] + deltas[None, :, None, None]  # (n, K, P, P)
     free = _windows(left, rows[:, None, :, None], fc)
     ssd_o, energy = _gain_free_ssd(ref, own[:, None])

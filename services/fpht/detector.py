@@ -425,7 +425,8 @@ class Diagnostics:
     patches: int = 0  # grid patches
     tested: int = 0  # patches both hypotheses were tested on (textured, inside the right image)
     on_tall: int = 0  # patches not tested: mostly on a surface taller than the spec (skip_tall_share)
-    untestable: int = 0  # tested patches left out: the right camera cannot see their road
+    untestable: int = 0  # patches not tested or points left out: the right camera cannot see their road
+    unmatched: int = 0  # patches not tested: SGM's left-right check fails on most of their pixels
     nearer: int = 0  # obstacle points left out: nearer than the band's disparity range (not its own)
     points: int = 0  # obstacle points
     stixels: int = 0
@@ -480,44 +481,47 @@ def detect_grid(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, came
     needs_tall = cfg.skip_tall_share is not None or (cfg.visibility and cfg.tall_occluders_only)
     tall = tall_surfaces(disparity, camera, cfg, near_px) if needs_tall else None
     skip = on_tall_patches(tall, grid, cfg)
-    grid, stats, chroma_tested, channels = evaluate_patches(left, right, disparity, camera, cfg, sums, skip, chroma)
-    points = obstacle_points(stats, cfg)
-    if cfg.min_sgm_valid_share > 0:
-        # where SGM's left-right check fails the right camera mostly sees something else
-        # (occlusion beside a nearer surface): two bad fits, no decision
-        points &= sgm_valid_share(disparity, grid, sums=sums) >= cfg.min_sgm_valid_share
-    nearer = np.zeros(grid.shape, bool)
-    if max_disparity is not None:
-        nearer = points & (stats.alpha_o > near_px)
-        points &= ~nearer
-    untestable = np.zeros(grid.shape, bool)
+    # what can be decided before the test is not tested: patches whose road the right camera
+    # cannot see, and those where SGM's left-right check mostly fails (the right camera sees
+    # something else there: occlusion beside a nearer surface, two bad fits and no decision)
+    road_d = np.maximum(road_disparity(np.arange(disparity.shape[0]), camera), 0.0)
+    hidden = np.zeros(grid.shape, bool)
     if cfg.visibility:
-        road_d = np.maximum(road_disparity(np.arange(disparity.shape[0]), camera), 0.0)
         occluder = tall if cfg.tall_occluders_only else None
         if cfg.compiled:
-            hidden = kernels.hidden_share(
+            share = kernels.hidden_share(
                 np.ascontiguousarray(disparity, np.float32), road_d.astype(np.float32), grid.v_s.astype(np.int64),
                 grid.u_s.astype(np.int64), grid.size, cfg.visibility_tol_px,
                 np.ones(disparity.shape, bool) if occluder is None else occluder)
         else:
-            hidden = hidden_share(disparity, road_d, grid, cfg.visibility_tol_px, occluder)
-        untestable = stats.valid & (hidden > cfg.max_hidden_share)
-        points &= ~untestable
-        if cfg.nearer_occluders and points.any():
-            # any surface nearer than a point's own obstacle plane occludes it (visibility.hidden_behind_nearer)
-            pi, pj = np.nonzero(points)
-            alpha = stats.alpha_o[pi, pj].astype(np.float32)
-            if cfg.compiled:
-                behind = kernels.hidden_behind_nearer(
-                    np.ascontiguousarray(disparity, np.float32), road_d.astype(np.float32),
-                    grid.v_s.astype(np.int64), grid.u_s.astype(np.int64), grid.size, cfg.visibility_tol_px,
-                    pi.astype(np.int64), pj.astype(np.int64), alpha, cfg.nearer_margin_px, cfg.nearer_margin_rel)
-            else:
-                behind = hidden_behind_nearer(disparity, road_d, grid, pi, pj, alpha, cfg.visibility_tol_px,
-                                              cfg.nearer_margin_px, cfg.nearer_margin_rel)
-            hid = behind > cfg.max_hidden_share
-            untestable[pi[hid], pj[hid]] = True
-            points[pi[hid], pj[hid]] = False
+            share = hidden_share(disparity, road_d, grid, cfg.visibility_tol_px, occluder)
+        hidden = ~skip & (share > cfg.max_hidden_share)
+    unmatched = np.zeros(grid.shape, bool)
+    if cfg.min_sgm_valid_share > 0:
+        unmatched = ~skip & ~hidden & (sgm_valid_share(disparity, grid, sums=sums) < cfg.min_sgm_valid_share)
+    grid, stats, chroma_tested, channels = evaluate_patches(left, right, disparity, camera, cfg, sums,
+                                                            skip | hidden | unmatched, chroma)
+    points = obstacle_points(stats, cfg)
+    nearer = np.zeros(grid.shape, bool)
+    if max_disparity is not None:
+        nearer = points & (stats.alpha_o > near_px)
+        points &= ~nearer
+    untestable = hidden.copy()
+    if cfg.visibility and cfg.nearer_occluders and points.any():
+        # any surface nearer than a point's own obstacle plane occludes it (visibility.hidden_behind_nearer)
+        pi, pj = np.nonzero(points)
+        alpha = stats.alpha_o[pi, pj].astype(np.float32)
+        if cfg.compiled:
+            behind = kernels.hidden_behind_nearer(
+                np.ascontiguousarray(disparity, np.float32), road_d.astype(np.float32),
+                grid.v_s.astype(np.int64), grid.u_s.astype(np.int64), grid.size, cfg.visibility_tol_px,
+                pi.astype(np.int64), pj.astype(np.int64), alpha, cfg.nearer_margin_px, cfg.nearer_margin_rel)
+        else:
+            behind = hidden_behind_nearer(disparity, road_d, grid, pi, pj, alpha, cfg.visibility_tol_px,
+                                          cfg.nearer_margin_px, cfg.nearer_margin_rel)
+        hid = behind > cfg.max_hidden_share
+        untestable[pi[hid], pj[hid]] = True
+        points[pi[hid], pj[hid]] = False
     inconsistent = np.zeros(grid.shape, bool)
     kept = _kept_points(points, stats, cfg) if cfg.reverse_test and points.any() else None
     if kept is not None:
@@ -532,7 +536,8 @@ def detect_grid(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, came
         points &= ~inconsistent
     cols = stixels_from_points(points, stats, grid, camera, cfg, disparity.shape, disparity)
     diag = Diagnostics(patches=int(grid.shape[0] * grid.shape[1]), tested=int(stats.valid.sum()), on_tall=int(skip.sum()),
-                       untestable=int(untestable.sum()), nearer=int(nearer.sum()), points=int(points.sum()),
+                       untestable=int(untestable.sum()), unmatched=int(unmatched.sum()), nearer=int(nearer.sum()),
+                       points=int(points.sum()),
                        stixels=len(cols["u"]), chroma_tested=chroma_tested, inconsistent=int(inconsistent.sum()))
     return cols, diag
 

@@ -448,7 +448,7 @@ def patch_statistics(left: np.ndarray, right: np.ndarray, grid: Grid, alpha0: np
         lp = left_patches(left, grid)
         mean = np.einsum("apbq->ab", lp) / float(P * P)
         lc = lp - mean[:, None, :, None]
-        energy = np.einsum("apbq,apbq->ab", lc, lc)
+        energy = np.where(skip, np.float32(0.0), np.einsum("apbq,apbq->ab", lc, lc))  # as the kernel
         ssd, alpha, inside_all = _coarse_sweep(stack, grid, lc, energy, alpha0, slant, radius, radius_free)
     # residual variance per pixel: sensor noise of both images plus the intensity error a
     # disparity model error of model_sigma_px causes on this patch's horizontal gradients

@@ -203,7 +203,7 @@ def coarse_sweep(left, images, row0, v_s, u_s, P, alpha0, slant, K_o, K_f, textu
 
     Patches that cannot be tested (left variance per pixel below ``texture_min``, or a strip
     leaving the right image) and those ``skip`` (Gi, Gj) bool names are not swept: their SSDs
-    are 0 and their α the initial one.
+    are 0 and their α the initial one; a skipped patch's energy is not computed either (0).
     Returns (Gi, Gj) arrays: ssd_f, ssd_o, alpha_f, alpha_o (float32), inside (bool), energy
     (float32, ‖L_c‖²).
     """
@@ -225,13 +225,16 @@ def coarse_sweep(left, images, row0, v_s, u_s, P, alpha0, slant, K_o, K_f, textu
         v = v_s[i]
         for j in range(Gj):
             u = u_s[j]
-            e = _left_patch(left, v, u, P, lc)
             a0 = alpha0[i, j]
-            energy[i, j] = e
             ins = _inside(u, a0, slant, K_f, P, w) and _inside(u, a0, 0.0, K_o, P, w)
             inside[i, j] = ins
             alpha_f[i, j], alpha_o[i, j] = a0, a0
-            if skip[i, j] or not ins or np.float32(e / np.float32(P * P)) < texture_min:
+            if skip[i, j]:
+                energy[i, j] = 0.0
+                continue
+            e = _left_patch(left, v, u, P, lc)
+            energy[i, j] = e
+            if not ins or np.float32(e / np.float32(P * P)) < texture_min:
                 continue
             norm_l = np.float32(math.sqrt(e))
             alpha_f[i, j], ssd_f[i, j] = _sweep_one(images, row0, v, u, lc, e, norm_l, a0, np.float64(slant), K_f,

@@ -79,8 +79,10 @@ def estimate_noise_sigma(image: np.ndarray) -> float:
 def _hgrad2(img: np.ndarray, top: int) -> np.ndarray:
     """Squared horizontal central difference of rows top … end (0 in the first/last column)."""
     g = np.zeros(img[top:].shape, np.float32)
-    g[:, 1:-1] = 0.5 * (img[top:, 2:] - img[top:, :-2])
-    return g * g
+    inner = g[:, 1:-1]
+    np.subtract(img[top:, 2:], img[top:, :-2], out=inner)
+    inner *= np.float32(0.5)
+    return np.square(g, out=g)
 
 
 def integral_sums(ii: np.ndarray, grid: Grid, top: int) -> np.ndarray:
@@ -148,7 +150,8 @@ def phase_stack(right: np.ndarray, row0: int, phases: int = 8, interpolation: st
         raise ValueError(f"interpolation must be one of {INTERPOLATIONS}, got {interpolation!r}")
     src = np.ascontiguousarray(right[row0:], np.float32)
     out = np.empty((phases,) + src.shape, np.float32)
-    for q in range(phases):
+    out[0] = src  # both kernels sample x itself at phase 0 (taps 0, 1, 0, 0)
+    for q in range(1, phases):
         k = _kernel(q / phases, interpolation)[None, :]
         cv2.filter2D(src, cv2.CV_32F, k, dst=out[q], anchor=(1, 0), borderType=cv2.BORDER_REPLICATE)
     return PhaseStack(out, row0)
@@ -324,11 +327,17 @@ def prepare(left: np.ndarray, right: np.ndarray, top: int, *, presmooth_sigma: f
         sigma = estimate_noise_sigma(left[max(top, 0):])
     sigma = max(float(sigma), sigma_min)
     if presmooth_sigma > 0:
-        left, right = left.copy(), right.copy()
-        for img in (left, right):
-            img[top:] = cv2.GaussianBlur(img[top:], (0, 0), presmooth_sigma, borderType=cv2.BORDER_REPLICATE)
+        left, right = (_blurred_rows(img, top, presmooth_sigma) for img in (left, right))
     ii = cv2.integral(_hgrad2(left, top), sdepth=cv2.CV_64F)
     return Prepared(left=left, stack=phase_stack(right, top, phases, interpolation), sigma=sigma, grad2_integral=ii)
+
+
+def _blurred_rows(img: np.ndarray, top: int, sigma: float) -> np.ndarray:
+    """A copy of ``img`` whose rows top … end are Gaussian-blurred (as one image; rows above kept)."""
+    out = np.empty(img.shape, img.dtype)  # C-contiguous: OpenCV writes into out[top:] in place
+    out[:top] = img[:top]
+    cv2.GaussianBlur(img[top:], (0, 0), sigma, dst=out[top:], borderType=cv2.BORDER_REPLICATE)
+    return out
 
 
 def _coarse_sweep(stack, grid: Grid, lc, energy, alpha0, slant: float, radius: int, radius_free: int):

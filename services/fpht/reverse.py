@@ -74,27 +74,35 @@ def _gain_free_ssd(ref: np.ndarray, cand: np.ndarray) -> tuple[np.ndarray, np.nd
 
 def _channel_statistic(left: np.ndarray, right: np.ndarray, rows: np.ndarray, cols: np.ndarray, alpha: np.ndarray,
                        d_row: np.ndarray, deltas: np.ndarray, sigma: float, model_sigma_px: float,
-                       min_texture_snr: float) -> tuple[np.ndarray, np.ndarray]:
-    """(T_r, textured) of one channel pair (blurred), n patches: rows/cols (n, P), alpha (n,)."""
+                       min_texture_snr: float) -> np.ndarray:
+    """(n,) T_r of one channel pair (blurred), n patches: rows/cols (n, P), alpha (n,); 0 where
+    the right patch is untextured (the channel adds nothing there, as forward)."""
     n, P = rows.shape
-    K = len(deltas)
     a = alpha[:, None, None]
     ref = _windows(right, rows[:, :, None], cols[:, None, :] - a)  # R, (n, P, P)
+    rc = ref - ref.mean(axis=(1, 2), keepdims=True)
+    textured = np.einsum("npq,npq->n", rc, rc) / (P * P) >= min_texture_snr * sigma * sigma
+    out = np.zeros(n)
+    if not textured.any():
+        return out
+    # only where R is textured (in a chroma channel few points are): the rest adds nothing
+    ref, rows, cols, a, d_row = ref[textured], rows[textured], cols[textured], a[textured], d_row[textured]
+    m = len(ref)
     own = left[rows.astype(np.intp)[:, :, None], cols.astype(np.intp)[:, None, :]]  # the left patches themselves
-    fc = cols[:, None, None, :] - a[:, None] + d_row[:, None, :, None] + deltas[None, :, None, None]  # (n, K, P, P)
+    fc = cols[:, None, None, :] - a[:, None] + d_row[:, None, :, None] + deltas[None, :, None, None]  # (m, K, P, P)
     free = _windows(left, rows[:, None, :, None], fc)
-    ssd_o, energy = _gain_free_ssd(ref, own[:, None])
+    ssd_o, _ = _gain_free_ssd(ref, own[:, None])
     ssd_f, _ = _gain_free_ssd(ref, free)
     # residual variance per pixel as forward: both images' noise plus what a model error of
     # model_sigma_px makes of the patch's horizontal gradients (central differences)
-    grad2 = np.zeros(n)
+    grad2 = np.zeros(m)
     if model_sigma_px > 0:
         g = 0.5 * (own[:, :, 2:] - own[:, :, :-2])
         grad2 = np.einsum("npq,npq->n", g, g) / float(P * P)
     sigma_r2 = 2.0 * sigma * sigma + model_sigma_px ** 2 * grad2
-    textured = energy / (P * P) >= min_texture_snr * sigma * sigma
     _, ssd_f_min, _ = refine_minimum(ssd_f)  # a parabola through the best offset and its neighbours
-    return (ssd_f_min - ssd_o[:, 0]) / sigma_r2, textured
+    out[textured] = (ssd_f_min - ssd_o[:, 0]) / sigma_r2
+    return out
 
 
 def reverse_statistic(channels: list[Channel], v_s: np.ndarray, u_s: np.ndarray, size: int, alpha_o: np.ndarray,
@@ -127,7 +135,6 @@ def reverse_statistic(channels: list[Channel], v_s: np.ndarray, u_s: np.ndarray,
     for ch in channels:
         if rows.min() < ch.row0:
             raise ValueError(f"patch rows from {int(rows.min())} lie above the prepared rows ({ch.row0} …)")
-        t, textured = _channel_statistic(ch.left[ch.row0:], ch.right, rows - ch.row0, cols, alpha, d_row,
-                                         deltas, ch.sigma, model_sigma_px, min_texture_snr)
-        total += np.where(textured, t, 0.0)
+        total += _channel_statistic(ch.left[ch.row0:], ch.right, rows - ch.row0, cols, alpha, d_row, deltas,
+                                    ch.sigma, model_sigma_px, min_texture_snr)
     return total.astype(np.float32)

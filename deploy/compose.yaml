@@ -64,7 +64,7 @@ services:
   uon:
     <<: *service
     image: lostcargo:gpu
-    command: ["service", "uon", "--instance", "uon"]
+    command: ["service", "uon", "--instance", "uon", "--set", "model_path=\"models/uon.onnx\""]
     environment:
       <<: *bus
       LOSTCARGO_HEALTHCHECK: service:uon

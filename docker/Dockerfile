@@ -19,8 +19,8 @@ RUN groupadd --system --gid 10001 lostcargo \
  && useradd --system --uid 10001 --gid lostcargo --home-dir /var/lib/lostcargo --create-home lostcargo
 COPY --from=build /install /usr/local
 WORKDIR /opt/lostcargo
-# relative model paths resolve from the working directory: models/uon.onnx is the uon default
-COPY models/uon.onnx models/uon.onnx
+# relative model paths resolve from the working directory: models/uon_int8.onnx is the uon default
+COPY models/uon_int8.onnx models/uon_int8.onnx
 COPY deploy deploy
 USER 10001:10001
 EXPOSE 7447 8080

@@ -12,11 +12,12 @@ from services.common import bands
 
 REPO_ROOT = pathlib.Path(__file__).resolve().parents[2]
 FLOAT_MODEL = "models/uon.onnx"  # the trained network (float32)
-# its int8 copy, written by `lostcargo quantize` (models/MODEL_CARD.md, Quantisation); on one CPU thread
-# 12 % less CPU per frame at the same pixel AP. Not the default yet: the Docker images carry only
-# DEFAULT_MODEL (docker/Dockerfile*), and the GPU image should keep the float model
+# its int8 copy, written by `lostcargo quantize` (models/MODEL_CARD.md, Quantisation): the default on the
+# CPU (14-20 % less CPU per frame on one thread, style-B pixel AP +0.4 points, the held-out Fusion-Prob
+# detection unchanged). The GPU image keeps the float model (docker/Dockerfile.gpu and the compose file's
+# uon service set model_path): int8 was measured on the CPU only
 INT8_MODEL = "models/uon_int8.onnx"
-DEFAULT_MODEL = FLOAT_MODEL
+DEFAULT_MODEL = INT8_MODEL
 KNOWN_PROVIDERS = ("CUDAExecutionProvider", "CPUExecutionProvider")
 # The paper's rule for UON stixels (§III-A, Algorithm 1): 8 px stixels, a row is obstacle where the
 # median of its pixels is, no cut on length or confidence, no geometric check. The pure function,

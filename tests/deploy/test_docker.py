@@ -46,6 +46,19 @@ def exec_form(args: str) -> list[str]:
     return value
 
 
+def uon_model(command: list[str]) -> str:
+    """The model file a container running ``command`` loads in uon: its ``--set model_path=…``,
+    else the config's default."""
+    args = build_parser().parse_args(command)
+    sets = dict(item.split("=", 1) for item in getattr(args, "set", None) or [])
+    return json.loads(sets["model_path"]) if "model_path" in sets else DEFAULT_MODEL
+
+
+def copied_models(path: Path) -> list[str]:
+    copies = [shlex.split(a) for w, a in instructions(path) if w == "COPY" and not a.startswith("--from")]
+    return [s for *srcs, _ in copies for s in srcs if s.endswith(".onnx")]
+
+
 def ignored(rel: str, patterns: list[str]) -> bool:
     """Whether .dockerignore-style ``patterns`` exclude ``rel`` (last match wins, ! re-includes)."""
     result = False
@@ -74,11 +87,12 @@ def test_copied_files_exist_and_pass_the_dockerignore(path):
         for src in sources:
             rel = src.rstrip("/")
             assert not ignored(rel, patterns), f"{src} is excluded by {path.name}.dockerignore"
-            if rel == DEFAULT_MODEL:
-                continue  # the trained model: `lostcargo train` makes it before `docker build`
             assert (REPO / rel).exists(), f"{path.name} copies {src}, which does not exist"
-    models = [s for *srcs, _ in copies for s in srcs if s.endswith(".onnx")]
-    assert models == [DEFAULT_MODEL], "the image carries the model uon loads by default"
+    (cmd,) = [exec_form(a) for w, a in _final_stage(ins) if w == "CMD"]
+    # the CPU image's default command is the router (its uon runs with the defaults); the GPU
+    # image's is uon, which may name its own model
+    loads = uon_model(cmd) if cmd[:2] == ["service", "uon"] else DEFAULT_MODEL
+    assert copied_models(path) == [loads], "the image carries the one model its uon loads"
     assert ignored("tests/conftest.py", patterns) and ignored(".venv/bin/python", patterns)
 
 
@@ -139,4 +153,6 @@ def test_compose_runs_the_router_and_one_container_per_process():
             assert (REPO / env["LOSTCARGO_ZENOH_CONFIG"]).exists()
             assert svc["depends_on"]["router"]["condition"] == "service_healthy"
         assert svc.get("cap_drop") == ["ALL"]
+    # the uon container loads the model its image carries
+    assert [uon_model(services["uon"]["command"])] == copied_models(DOCKERFILES[1])
     assert services["gateway"]["ports"] == ["127.0.0.1:8080:8080"]

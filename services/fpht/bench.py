@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import time
 
+import cv2
 import numpy as np
 
 
@@ -58,7 +59,8 @@ def bench_fpht_1024(frames: int = 20, repeats: int = 3, data: str | None = None)
 
 def bench_fpht_2048(frames: int = 10, repeats: int = 2, data: str | None = None) -> dict:
     """Per frame at 2048×1024 input: the stereo step (two bands), the FPHT step (two bands), their
-    sum, and one full-frame SGBM call (3-way, 128 disparities) for reference; medians in ms."""
+    sum, and one full-frame SGBM call (3-way, 128 disparities) for reference; medians in ms, wall
+    and (``*_median_cpu_ms``) the process's CPU time."""
     from proto import messages as m
     from services.fpht.config import FphtConfig
     from services.fpht.step import fpht_columns
@@ -72,20 +74,25 @@ def bench_fpht_2048(frames: int = 10, repeats: int = 2, data: str | None = None)
     step, cfg = StereoStep(), FphtConfig()
     full_cfg, full = full_frame_matcher()
     ms = {"sgm": [], "fpht": [], "sgm_plus_fpht": [], "full_frame_sgbm": []}
+    # the process's CPU beside the wall time: OpenCV runs SGBM on every core here, while each
+    # service process is pinned to one thread (services.common.runtime.pin_threads)
+    cpu = {"sgm": [], "fpht": [], "sgm_plus_fpht": []}
     counts: dict[str, list[int]] = {}
     for r in range(repeats):
         for i, (left, right, cam, _, _) in enumerate(pairs):
             frame = m.StereoFrame(header=m.Header(source="bench", frame_id=i, stamp_ns=0), camera=cam,
                                   left=left, right=right)
-            t0 = time.perf_counter()
+            c0, t0 = time.process_time(), time.perf_counter()
             disp = step(frame)
-            t1 = time.perf_counter()
+            c1, t1 = time.process_time(), time.perf_counter()
             _, diag = fpht_columns(frame, disp, cfg)
-            t2 = time.perf_counter()
+            c2, t2 = time.process_time(), time.perf_counter()
             compute_disparity(left, right, cam, full_cfg, full)
             t3 = time.perf_counter()
             for k, v in zip(ms, (t1 - t0, t2 - t1, t2 - t0, t3 - t2)):
                 ms[k].append(v * 1e3)
+            for k, v in zip(cpu, (c1 - c0, c2 - c1, c2 - c0)):
+                cpu[k].append(v * 1e3)
             if r == 0:
                 for band, d in diag.items():
                     for k, v in d.as_dict().items():
@@ -94,6 +101,8 @@ def bench_fpht_2048(frames: int = 10, repeats: int = 2, data: str | None = None)
         "frames": len(pairs), "repeats": repeats, "source": source, "size_px": [2048, 1024],
         **{f"{k}_median_ms": round(float(np.median(v)), 2) for k, v in ms.items()},
         **{f"{k}_p90_ms": round(float(np.percentile(v, 90)), 2) for k, v in ms.items()},
+        **{f"{k}_median_cpu_ms": round(float(np.median(v)), 2) for k, v in cpu.items()},
+        "opencv_threads": cv2.getNumThreads(),
         "per_frame_median": {k: float(np.median(v)) for k, v in counts.items()},
         "load_avg_1m": round(os.getloadavg()[0], 2),
     }

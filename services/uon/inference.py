@@ -10,7 +10,9 @@ a hot swap.
 
 from __future__ import annotations
 
+import hashlib
 import json
+import logging
 import pathlib
 from typing import Sequence
 
@@ -21,6 +23,32 @@ from services.uon.data import to_rgb8
 
 INPUT_NAME = "image"
 OUTPUT_NAME = "probs"
+# metadata of a quantised model (services.uon.quantize): the float model's file name and its bytes' sha256
+SOURCE_KEY, SOURCE_SHA_KEY = "quantised_from", "quantised_from_sha256"
+
+log = logging.getLogger(__name__)
+
+
+def file_sha256(path: str | pathlib.Path) -> str:
+    return hashlib.sha256(pathlib.Path(path).read_bytes()).hexdigest()
+
+
+def stale_quantisation(path: str | pathlib.Path, metadata: dict) -> str | None:
+    """Why a quantised model no longer matches the float model it was made from, or None.
+
+    A retrained float model beside its int8 copy leaves the copy running the old weights: the
+    copy records the float file's name and sha256, and the file of that name beside it must still
+    have those bytes. Models without the record (float models, older copies) give None."""
+    name, sha = metadata.get(SOURCE_KEY), metadata.get(SOURCE_SHA_KEY)
+    if not name or not sha:
+        return None
+    src = pathlib.Path(path).with_name(str(name))
+    if not src.is_file():
+        return None  # the int8 file travels alone (a Docker image): nothing to compare with
+    if file_sha256(src) != sha:
+        return (f"UON model {path} was quantised from an earlier {src}: it runs the old weights; "
+                f"run `lostcargo quantize` again")
+    return None
 
 
 class ModelLoadError(ValueError):
@@ -115,6 +143,9 @@ class UonModel:
         meta = self.session.get_modelmeta().custom_metadata_map
         self.metadata = {k: _maybe_json(v) for k, v in meta.items()}
         self.input_width = input_width
+        self.stale = stale_quantisation(self.path, meta)  # the reason, or None
+        if self.stale:
+            log.warning(self.stale)
 
     def run(self, batch: np.ndarray) -> np.ndarray:
         """(N, 3, H, W) float32 0..255 -> (N, 3, H, W) float32 probabilities."""

@@ -31,7 +31,7 @@ import time
 import numpy as np
 
 from services.uon.config import FLOAT_MODEL, INT8_MODEL, UonConfig, resolve_model_path
-from services.uon.inference import UonModel
+from services.uon.inference import SOURCE_KEY, SOURCE_SHA_KEY, UonModel, file_sha256
 
 # op types quantised by default: the convolutions with their ReLUs, the residual adds and the decoder's
 # upsampling and skip concatenations, so the tensors stay uint8 between them (Conv and Add alone:
@@ -151,7 +151,8 @@ def _copy_metadata(src: pathlib.Path, out: pathlib.Path, info: dict) -> None:
             model.metadata_props.add(key=k, value=v)
     model.metadata_props.add(key="quantisation", value=json.dumps(
         {k: v for k, v in info.items() if k not in ("out", "model")}))
-    model.metadata_props.add(key="quantised_from", value=src.name)
+    model.metadata_props.add(key=SOURCE_KEY, value=src.name)
+    model.metadata_props.add(key=SOURCE_SHA_KEY, value=file_sha256(src))
     onnx.save(model, str(out))
 
 

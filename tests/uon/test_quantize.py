@@ -1,5 +1,7 @@
 """Int8 quantisation (services/uon/quantize.py) and the shipped int8 model against the float one."""
 
+import pathlib
+
 import numpy as np
 import onnx
 import pytest
@@ -7,7 +9,7 @@ import pytest
 from services.camera.laf import FrameRef, write_frame
 from services.common.geometry import LAF_CAMERA_2048
 from services.uon.config import FLOAT_MODEL, INT8_MODEL, UonConfig, resolve_model_path
-from services.uon.inference import load_checked
+from services.uon.inference import file_sha256, load_checked
 from services.uon.labels import BACKGROUND, FREE, OBSTACLE
 from services.uon.quantize import calibration_inputs, quantize
 
@@ -59,8 +61,9 @@ def test_static_quantisation_keeps_the_oracle_classes(tmp_path, train_folder, or
     info = quantize(oracle_model, out, str(train_folder), "train", frames=3)  # the shipped recipe
     assert info["calibration_inputs"] == 3 and info["method"] == "percentile"
     assert {"QuantizeLinear", "DequantizeLinear"} <= _ops(out)
-    meta = {p.key for p in onnx.load(str(out)).metadata_props}
-    assert {"quantisation", "quantised_from", "classes"} <= meta
+    meta = {p.key: p.value for p in onnx.load(str(out)).metadata_props}
+    assert {"quantisation", "quantised_from", "classes"} <= set(meta)
+    assert meta["quantised_from_sha256"] == file_sha256(oracle_model)
     f = load_checked(oracle_model, ["CPUExecutionProvider"], (1, 1))
     q = load_checked(out, ["CPUExecutionProvider"], (1, 1))
     img = _frame(7).transpose(2, 0, 1)[None].astype(np.float32)
@@ -120,3 +123,24 @@ def test_shipped_int8_model_is_close_to_the_float_model_on_a_rendered_frame():
     hit = [on_box[v0:v1 + 1, u:u + w].mean() > 0.5 for u, w, v0, v1 in
            zip(res.columns["u"], res.columns["width"], res.columns["v_top"], res.columns["v_bottom"])]
     assert any(hit), "the int8 model puts no UON stixel on the 30 cm box at 15 m"
+
+
+def test_shipped_int8_model_was_quantised_from_the_shipped_float_model():
+    q = load_checked(resolve_model_path(INT8_MODEL), ["CPUExecutionProvider"], (1, 1))
+    assert q.metadata["quantised_from_sha256"] == file_sha256(resolve_model_path(FLOAT_MODEL))
+    assert q.stale is None
+
+
+def test_an_int8_copy_of_an_older_float_model_is_reported(tmp_path, train_folder, oracle_model, caplog):
+    src = tmp_path / "uon.onnx"
+    src.write_bytes(pathlib.Path(oracle_model).read_bytes())
+    out = tmp_path / "uon_int8.onnx"
+    quantize(src, out, str(train_folder), "train", frames=1)
+    assert load_checked(out, ["CPUExecutionProvider"], (1, 1)).stale is None
+    model = onnx.load(str(src))
+    model.metadata_props.add(key="retrained", value="yes")  # other bytes: a retrained float model
+    onnx.save(model, str(src))
+    with caplog.at_level("WARNING"):
+        stale = load_checked(out, ["CPUExecutionProvider"], (1, 1)).stale
+    assert stale and "lostcargo quantize" in stale and str(src) in stale
+    assert stale in caplog.text

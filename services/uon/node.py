@@ -90,6 +90,7 @@ class UonNode(Service):
     def status_extra(self) -> dict:
         step = getattr(self, "step", None)
         return {"model": str(step.model.path) if step else None, "providers": step.model.providers if step else [],
+                "model_stale": getattr(step.model, "stale", None) if step else None,  # an int8 copy of an older float model
                 "model_swaps": getattr(self, "swaps", 0), "pace": self.config.pace,
                 "waiting_for_disparity": len(self.join) if hasattr(self, "join") else 0,
                 "without_disparity": getattr(self, "unpaired", 0),

@@ -62,6 +62,11 @@ def detect_bands(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, cam
     far_update = {} if cfg.gamma_far is None else {"gamma": cfg.gamma_far}
     if cfg.far_stixel_width_px is not None:
         far_update["stixel_width_px"] = cfg.far_stixel_width_px
+    if cfg.far_stride_u_px is not None:
+        # the sums of T grow with the patches per pixel: keep the evidence a rule asks for the same
+        density = cfg.stride_u_px / cfg.far_stride_u_px
+        far_update.update(stride_u_px=cfg.far_stride_u_px, min_cluster_t_sum=cfg.min_cluster_t_sum * density,
+                          min_stixel_t_sum=cfg.min_stixel_t_sum * density)
     far_cfg = band_cfg.model_copy(update=far_update)
     far_camera = crop_camera(input_camera, far_row0, v1)
     # the far band's SGM range ends near the road's disparity at its last row: nearer surfaces

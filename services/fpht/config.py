@@ -196,6 +196,16 @@ class FphtConfig(BaseModel):
                                             description="column band of one far-band stixel, input px (its "
                                                         "obstacles are a few px wide: an 8 px band holds half of "
                                                         "a 6 px box); None: stixel_width_px")
+    # On the four held-out sets (tune2048, valB2048, tune2048b, valB2048b) FPHT 60.3/0.275, 59.1/0.250,
+    # 53.3/0.312, 62.5/0.250 (detection % / FP per frame) -> 60.3/0.300, 59.1/0.250, 63.3/0.188,
+    # 62.5/0.125; Fusion-Prob 56.7 -> 66.7 % on tune2048b, valB2048b 0.250 -> 0.125 FP per frame, nothing
+    # worse; FPHT 1.3-1.4x CPU (services/fpht/MODEL.md §13)
+    far_stride_u_px: int | None = Field(
+        2, ge=1, le=32,
+        description="column spacing of the far band's patch grid, input px (None: stride_u_px). Its obstacles "
+                    "are 3-10 px wide: at 4 px one can sit between two patch positions. The far band's T-sum "
+                    "rules (min_cluster_t_sum, min_stixel_t_sum) are scaled by stride_u_px / far_stride_u_px: "
+                    "overlapping patches count each pixel that much more often")
     near_min_stixel_t_sum: float | None = Field(
         30.0, ge=0, le=1e7,
         description="min_stixel_t_sum in the near band, where obstacles span many patches (None: "

@@ -197,6 +197,18 @@ def test_far_band_stixels_are_narrower_for_its_few_pixel_obstacles():
     assert (wide["width"] > cfg.far_stixel_width_px).any()  # the band width is what sets it
 
 
+def test_the_far_band_grid_has_2_px_columns_and_the_near_band_keeps_its_own():
+    cfg = FphtConfig(**SENSITIVE)
+    _, _, dense, m2 = run("box5", **SENSITIVE)
+    _, _, coarse, m4 = run("box5", **SENSITIVE, far_stride_u_px=None)
+    assert cfg.far_stride_u_px == 2 and cfg.stride_u_px == 4
+    far2, far4 = dense["far"].patches, coarse["far"].patches
+    assert abs(far2 - 2 * far4) <= far4 // 100  # one more grid column per row at most
+    assert dense["near"].patches == coarse["near"].patches
+    # the T-sum rules scale with the patch density, so the box is decided alike on both grids
+    assert m2.detected == m4.detected == {scenes.scene_native("box5").objects[0]["instance_id"]}
+
+
 def test_step_publishes_input_pixels_and_the_nominal_width():
     frame, disp = scenes.native_messages("box5")
     out = fpht_step(frame, disp, FphtConfig())

@@ -162,6 +162,8 @@ def _evaluate_channel(left: np.ndarray, right: np.ndarray, grid: Grid, alpha0: n
     the grid rows and beside the columns where an even-column patch is a candidate (first-stage
     T > γ − refine_margin). Untested patches are left out (valid False, T = 0). Obstacles span
     several patches, so this halves the work on a frame with few candidates and loses little.
+    Where the even columns alone overlap (2·stride < patch: the far band's 2 px grid) an odd
+    patch is swept only if it 8-neighbours a candidate.
     ``skip``: (Gi, Gj) bool, patches not to test (:func:`on_tall_patches`).
     Returns the statistics and, with ``cfg.reverse_test``, the channel's blurred images and σ for
     the reverse test (else None: nothing is kept for it).
@@ -191,10 +193,28 @@ def _evaluate_channel(left: np.ndarray, right: np.ndarray, grid: Grid, alpha0: n
     odd = np.union1d(2 * ce - 1, 2 * ce + 1)
     odd = odd[(odd >= 0) & (odd < len(grid.u_s))]
     if len(rows) and len(odd):
+        odd_skip = skip
+        if 2 * cfg.stride_u_px < grid.size:
+            # the even columns alone already overlap (the far band's 2 px grid): the odd ones only
+            # shift patches that are tested anyway, so they are swept only beside a candidate
+            odd_skip = skip | ~_beside(cand, grid.shape)
         st_odd = patch_statistics(left, right, Grid(grid.v_s[rows], grid.u_s[odd], grid.size),
-                                  alpha0[np.ix_(rows, odd)], slant, skip=skip[np.ix_(rows, odd)], **kw)
+                                  alpha0[np.ix_(rows, odd)], slant, skip=odd_skip[np.ix_(rows, odd)], **kw)
         _put(out, st_odd, rows, odd)
     return out, channel
+
+
+def _beside(cand_even: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """(Gi, Gj) bool: the cells 8-neighbouring a candidate, ``cand_even`` being the even columns' (Gi, ⌈Gj/2⌉)."""
+    c = np.zeros(shape, bool)
+    c[:, ::2] = cand_even
+    rows = c.copy()
+    rows[1:] |= c[:-1]
+    rows[:-1] |= c[1:]
+    out = rows.copy()
+    out[:, 1:] |= rows[:, :-1]
+    out[:, :-1] |= rows[:, 1:]
+    return out
 
 
 _STAT_FIELDS = ("t", "ssd_f", "ssd_o", "alpha_f", "alpha_o", "energy", "valid", "sigma_r2")

@@ -206,15 +206,9 @@ def _evaluate_channel(left: np.ndarray, right: np.ndarray, grid: Grid, alpha0: n
 
 def _beside(cand_even: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     """(Gi, Gj) bool: the cells 8-neighbouring a candidate, ``cand_even`` being the even columns' (Gi, ⌈Gj/2⌉)."""
-    c = np.zeros(shape, bool)
+    c = np.zeros(shape, np.uint8)
     c[:, ::2] = cand_even
-    rows = c.copy()
-    rows[1:] |= c[:-1]
-    rows[:-1] |= c[1:]
-    out = rows.copy()
-    out[:, 1:] |= rows[:, :-1]
-    out[:, :-1] |= rows[:, 1:]
-    return out
+    return cv2.dilate(c, np.ones((3, 3), np.uint8)).astype(bool)  # outside the grid counts as no candidate
 
 
 _STAT_FIELDS = ("t", "ssd_f", "ssd_o", "alpha_f", "alpha_o", "energy", "valid", "sigma_r2")

@@ -60,16 +60,15 @@ def _windows(img: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
     return cv2.remap(img, mx, my, cv2.INTER_CUBIC, borderMode=cv2.BORDER_REPLICATE).reshape(shape)
 
 
-def _gain_free_ssd(ref: np.ndarray, cand: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """SSD after gain/offset removal, 2‖R_c‖²(1 − ρ) as in the forward test, of references (N, P, P)
-    against candidates (N, K, P, P): (N, K), and ‖R_c‖² (N,)."""
-    rc = ref - ref.mean(axis=(1, 2), keepdims=True)
+def _gain_free_ssd(rc: np.ndarray, er: np.ndarray, cand: np.ndarray) -> np.ndarray:
+    """SSD after gain/offset removal, 2‖R_c‖²(1 − ρ) as in the forward test: (N, K), of the
+    zero-mean references ``rc`` (N, P, P) with energies ``er`` = ‖R_c‖² (N,) against candidates
+    (N, K, P, P)."""
     cc = cand - cand.mean(axis=(2, 3), keepdims=True)
-    er = np.einsum("npq,npq->n", rc, rc)
     ec = np.einsum("nkpq,nkpq->nk", cc, cc)
     cross = np.einsum("npq,nkpq->nk", rc, cc)
     rho = np.where(ec > 1e-6, cross / np.sqrt(np.maximum(er[:, None] * ec, 1e-12)), 0.0)
-    return 2.0 * er[:, None] * (1.0 - np.clip(rho, -1.0, 1.0)), er
+    return 2.0 * er[:, None] * (1.0 - np.clip(rho, -1.0, 1.0))
 
 
 def _channel_statistic(left: np.ndarray, right: np.ndarray, rows: np.ndarray, cols: np.ndarray, alpha: np.ndarray,
@@ -81,18 +80,19 @@ def _channel_statistic(left: np.ndarray, right: np.ndarray, rows: np.ndarray, co
     a = alpha[:, None, None]
     ref = _windows(right, rows[:, :, None], cols[:, None, :] - a)  # R, (n, P, P)
     rc = ref - ref.mean(axis=(1, 2), keepdims=True)
-    textured = np.einsum("npq,npq->n", rc, rc) / (P * P) >= min_texture_snr * sigma * sigma
+    er = np.einsum("npq,npq->n", rc, rc)  # ‖R_c‖²
+    textured = er / (P * P) >= min_texture_snr * sigma * sigma
     out = np.zeros(n)
     if not textured.any():
         return out
     # only where R is textured (in a chroma channel few points are): the rest adds nothing
-    ref, rows, cols, a, d_row = ref[textured], rows[textured], cols[textured], a[textured], d_row[textured]
-    m = len(ref)
+    rc, er, rows, cols, a, d_row = rc[textured], er[textured], rows[textured], cols[textured], a[textured], d_row[textured]
+    m = len(rc)
     own = left[rows.astype(np.intp)[:, :, None], cols.astype(np.intp)[:, None, :]]  # the left patches themselves
     fc = cols[:, None, None, :] - a[:, None] + d_row[:, None, :, None] + deltas[None, :, None, None]  # (m, K, P, P)
     free = _windows(left, rows[:, None, :, None], fc)
-    ssd_o, _ = _gain_free_ssd(ref, own[:, None])
-    ssd_f, _ = _gain_free_ssd(ref, free)
+    ssd_o = _gain_free_ssd(rc, er, own[:, None])
+    ssd_f = _gain_free_ssd(rc, er, free)
     # residual variance per pixel as forward: both images' noise plus what a model error of
     # model_sigma_px makes of the patch's horizontal gradients (central differences)
     grad2 = np.zeros(m)

@@ -11,6 +11,8 @@ import importlib
 import logging
 import sys
 
+from services.common.allocator import retain_freed_memory
+
 # name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "up": ("services.up.command", "run every service and the gateway on an embedded loopback bus"),
@@ -48,6 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    retain_freed_memory()  # eval, bench and detect handle the frames as the services do
     return int(importlib.import_module(args._module).run(args) or 0)
 
 

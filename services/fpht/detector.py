@@ -544,7 +544,8 @@ def detect_grid(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, came
         pi, pj = kept[0], kept[1]
         # on the forward test's own blurred images and noise σ of every channel
         t_r = reverse_statistic(channels, grid.v_s[pi], grid.u_s[pj], grid.size, stats.alpha_o[pi, pj], camera,
-                                model_sigma_px=cfg.model_sigma_px, min_texture_snr=cfg.min_texture_snr)
+                                model_sigma_px=cfg.model_sigma_px, min_texture_snr=cfg.min_texture_snr,
+                                compiled=cfg.compiled)
         bad = ~(t_r > cfg.gamma)  # the forward test's threshold (obstacle_points)
         inconsistent[pi[bad], pj[bad]] = True
         points &= ~inconsistent

@@ -14,7 +14,8 @@ A patch's work stays in cache (a few hundred samples) instead of the (Gi, P, Gj,
 mosaics of the numpy path, and nothing is gathered twice. Also here: the visibility share
 (visibility.hidden_share on the grid's rows only), the tall-surface mask, the per-patch SGM sums,
 the stixels' fit to SGM and their tall-surface test, and the clusters' union-find, each giving
-the numpy code's values exactly.
+the numpy code's values exactly; and the reverse test's statistic (services.fpht.reverse), which
+samples as its numpy code's cv2.remap does and agrees with it to float32 rounding.
 """
 
 from __future__ import annotations
@@ -607,6 +608,91 @@ def hidden_behind_nearer(disparity, road_d, v_s, u_s, P, tol_px, pi, pj, alpha, 
     return out
 
 
+_CUBIC_A = np.float32(-0.75)  # OpenCV's INTER_CUBIC kernel (cv2.remap samples float maps at their exact positions)
+
+
+@numba.njit(cache=True, inline="always")
+def _cubic_run(img, r, x, P, out, p):
+    """out[p, :P] = img[r] at columns x … x + P − 1 (float32 x), sampled as cv2.remap INTER_CUBIC
+    with BORDER_REPLICATE samples them (one fraction for the run: its weights are computed once)."""
+    w = img.shape[1]
+    x0 = int(np.floor(x))
+    f = np.float32(x - np.float32(x0))
+    a = _CUBIC_A
+    f1 = np.float32(f + np.float32(1.0))
+    g = np.float32(np.float32(1.0) - f)
+    c0 = ((a * f1 - np.float32(5.0) * a) * f1 + np.float32(8.0) * a) * f1 - np.float32(4.0) * a
+    c1 = ((a + np.float32(2.0)) * f - (a + np.float32(3.0))) * f * f + np.float32(1.0)
+    c2 = ((a + np.float32(2.0)) * g - (a + np.float32(3.0))) * g * g + np.float32(1.0)
+    c3 = np.float32(1.0) - c0 - c1 - c2
+    if x0 >= 1 and x0 + P + 1 < w:  # no tap outside the row
+        for q in range(P):
+            b = x0 + q
+            out[p, q] = c0 * img[r, b - 1] + c1 * img[r, b] + c2 * img[r, b + 1] + c3 * img[r, b + 2]
+        return
+    for q in range(P):
+        b = x0 + q
+        out[p, q] = (c0 * img[r, min(max(b - 1, 0), w - 1)] + c1 * img[r, min(max(b, 0), w - 1)]
+                     + c2 * img[r, min(max(b + 1, 0), w - 1)] + c3 * img[r, min(max(b + 2, 0), w - 1)])
+
+
+@numba.njit(cache=True, fastmath=_SUMS, inline="always")
+def _gain_free(rc, er, win, P):
+    """2‖R_c‖²(1 − ρ) of the zero-mean reference rc (energy er) against the window win (P, P)."""
+    cr, s1, s2 = _moments(win, rc)
+    n = float(P * P)
+    ec = s2 - s1 * s1 / n
+    rho = 0.0
+    if ec > 1e-6:
+        rho = cr / math.sqrt(max(er * ec, 1e-12))
+    rho = min(max(rho, -1.0), 1.0)
+    return np.float32(2.0 * er * (1.0 - rho))
+
+
+@numba.njit(cache=True)
+def reverse_points(left, right, v_s, u_s, P, alpha, d_row, deltas, sigma, model_sigma_px, min_texture_snr):
+    """services.fpht.reverse's statistic of one channel per point (n,) float64, 0 where the right
+    patch is untextured: the right patch R at α_o (cubic) explained by the left patch itself against
+    the road plane's left windows at offsets ``deltas``; no (points, offsets, P, P) temporaries."""
+    P = PATCH
+    n = len(v_s)
+    K = len(deltas)
+    out = np.zeros(n)
+    ref = np.empty((P, P), np.float32)
+    win = np.empty((P, P), np.float32)
+    cost = np.empty(K, np.float32)
+    for i in range(n):
+        v, u, a = v_s[i], u_s[i], alpha[i]
+        x = np.float32(np.float32(u) - a)
+        for p in range(P):
+            _cubic_run(right, v + p, x, P, ref, p)
+        mean = _total(ref) / float(P * P)
+        er = 0.0
+        for p in range(P):
+            for q in range(P):
+                ref[p, q] = np.float32(ref[p, q] - mean)
+                er += np.float64(ref[p, q]) * np.float64(ref[p, q])
+        if er / (P * P) < min_texture_snr * sigma * sigma:
+            continue
+        own = left[v:v + P, u:u + P]
+        ssd_o = _gain_free(ref, er, own, P)
+        for k in range(K):
+            for p in range(P):
+                _cubic_run(left, v + p, np.float32(np.float32(x + d_row[i, p]) + deltas[k]), P, win, p)
+            cost[k] = _gain_free(ref, er, win, P)
+        grad2 = 0.0
+        if model_sigma_px > 0:
+            for p in range(P):
+                for q in range(P - 2):
+                    g = 0.5 * (np.float64(own[p, q + 2]) - np.float64(own[p, q]))
+                    grad2 += g * g
+            grad2 /= float(P * P)
+        sigma_r2 = 2.0 * sigma * sigma + model_sigma_px * model_sigma_px * grad2
+        _, ssd_f = _parabola(cost, K)
+        out[i] = (np.float64(ssd_f) - np.float64(ssd_o)) / sigma_r2
+    return out
+
+
 def warm_up() -> None:
     """Compile (or load from numba's cache) every kernel with the argument types FPHT passes, on
     tiny inputs: a process calls this at start so that its first frame is not the one that waits
@@ -627,4 +713,6 @@ def warm_up() -> None:
     hidden_behind_nearer(img, np.zeros(2 * P, np.float32), v_s, u_s, P, 0.5, np.zeros(1, np.int64),
                          np.zeros(1, np.int64), np.zeros(1, np.float32), 0.5, 0.05)
     cluster_labels(np.zeros((1, 1), np.bool_), np.zeros((1, 1), np.float32), 1.5, 0.1)
+    reverse_points(img, img, v_s, u_s, P, np.zeros(1, np.float32), np.zeros((1, P), np.float32),
+                   np.zeros(3, np.float32), 1.0, 0.1, 1.0)
 

@@ -30,6 +30,7 @@ import numpy as np
 
 from proto.messages import CameraModel
 from services.common.geometry import road_disparity
+from services.fpht import kernels
 from services.fpht.hypotheses import Prepared, refine_minimum
 
 
@@ -107,7 +108,7 @@ def _channel_statistic(left: np.ndarray, right: np.ndarray, rows: np.ndarray, co
 
 def reverse_statistic(channels: list[Channel], v_s: np.ndarray, u_s: np.ndarray, size: int, alpha_o: np.ndarray,
                       camera: CameraModel, *, model_sigma_px: float = 0.0, min_texture_snr: float = 1.0,
-                      sweep_px: float = 1.0, step_px: float = 0.5) -> np.ndarray:
+                      sweep_px: float = 1.0, step_px: float = 0.5, compiled: bool = True) -> np.ndarray:
     """(n,) reverse statistic T_r of n obstacle points (module docstring), summed over ``channels``.
 
     Args:
@@ -121,6 +122,10 @@ def reverse_statistic(channels: list[Channel], v_s: np.ndarray, u_s: np.ndarray,
         model_sigma_px: as the forward test (FphtConfig).
         sweep_px, step_px: the free-space offsets δ searched (a parabola through the best and its
             neighbours gives the minimum).
+        compiled: one point at a time in numba (services.fpht.kernels.reverse_points: OpenCV's
+            cubic sampling, sums in float64), without the vectorised code's (points, offsets, P, P)
+            temporaries, whose allocation alone cost thousands of page faults per frame; the same
+            values to float32 rounding.
     """
     n = len(v_s)
     if n == 0:
@@ -132,9 +137,15 @@ def reverse_statistic(channels: list[Channel], v_s: np.ndarray, u_s: np.ndarray,
     d_row = np.maximum(road_disparity(rows, camera), 0.0).astype(np.float32)  # (n, P)
     deltas = np.arange(-sweep_px, sweep_px + step_px / 2, step_px, dtype=np.float32)
     total = np.zeros(n)
+    compiled = compiled and size == kernels.PATCH
     for ch in channels:
         if rows.min() < ch.row0:
             raise ValueError(f"patch rows from {int(rows.min())} lie above the prepared rows ({ch.row0} …)")
+        if compiled:
+            total += kernels.reverse_points(ch.left[ch.row0:], ch.right, np.asarray(v_s, np.int64) - ch.row0,
+                                            np.asarray(u_s, np.int64), size, alpha, d_row, deltas, float(ch.sigma),
+                                            float(model_sigma_px), float(min_texture_snr))
+            continue
         total += _channel_statistic(ch.left[ch.row0:], ch.right, rows - ch.row0, cols, alpha, d_row, deltas,
                                     ch.sigma, model_sigma_px, min_texture_snr)
     return total.astype(np.float32)

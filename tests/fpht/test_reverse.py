@@ -41,9 +41,24 @@ def _prepared(r, top):
                    interpolation=cfg.interpolation, sigma_min=cfg.noise_sigma_min))
 
 
-def _reverse(r, vs, us, alpha):
+def _reverse(r, vs, us, alpha, compiled=True):
     return reverse_statistic([_prepared(r, int(vs.min()))], vs, us, P, np.full(len(vs), alpha, np.float32),
-                             r.camera, model_sigma_px=FphtConfig().model_sigma_px)
+                             r.camera, model_sigma_px=FphtConfig().model_sigma_px, compiled=compiled)
+
+
+@pytest.mark.parametrize("name", ["box5", "mark5"])
+def test_compiled_equals_the_vectorised_code(name):
+    """The numba loop (services.fpht.kernels.reverse_points) gives the numpy code's T_r to float32
+    rounding, patches at the image's left and right edges (replicated border) included."""
+    r, vs, us, _ = _patches_over(name)
+    w = r.left.shape[1]
+    vs = np.concatenate([vs, np.full(4, vs.min())])
+    us = np.concatenate([us, [0, 1, w - P - 1, w - P]])
+    alpha = float(np.median(r.disparity[r.labels >= 2])) if name == "box5" else 20.0
+    ref, got = (_reverse(r, vs, us, alpha, compiled=c) for c in (False, True))
+    assert np.count_nonzero(ref) > len(vs) // 2  # textured right patches, tested
+    np.testing.assert_allclose(got, ref, rtol=2e-4, atol=0.05)
+    assert np.array_equal(got > 16.0, ref > 16.0)
 
 
 def test_a_box_passes_the_reverse_test_at_its_own_disparity():

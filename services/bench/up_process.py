@@ -22,7 +22,9 @@ import time
 import urllib.request
 from pathlib import Path
 
-from proto import streams
+from proto import ProtoError, streams
+from proto import messages as m
+from proto.schema import decode
 from services.common.bus import BusOptions, open_session
 from services.common.paths import state_dir
 
@@ -89,9 +91,9 @@ class UpProcess:
 
     # ---- readiness ------------------------------------------------------------------------------------
     def wait_ready(self) -> int:
-        """Until fused frames arrive on the bus and the camera's source has every frame ready (the
-        synthetic renderer finished, every frame decoded), so measurements see the system, not the
-        renderer or the PNG decoder; returns the frames the camera holds."""
+        """Until a complete fused frame (no stage missing) arrives on the bus and the camera's source
+        has every frame ready (the synthetic renderer finished, every frame decoded), so measurements
+        see the system, not the renderer or the PNG decoder; returns the frames the camera holds."""
         deadline = time.monotonic() + self.start_timeout_s
         while True:
             if self.proc.poll() is not None:
@@ -117,7 +119,15 @@ class UpProcess:
         session.declare_subscriber(streams.key(streams.DEFAULT_VEHICLE, "fusion.stixels"), self._on_fused)
         self.session = session
 
-    def _on_fused(self, _sample) -> None:
+    def _on_fused(self, sample) -> None:
+        # only a complete fused frame says that every stage runs: a stage still starting (numba
+        # compiling its kernels into a fresh cache) leaves the fusion degraded meanwhile
+        try:
+            frame = decode(sample.payload.to_bytes(), m.StixelFrame)
+        except ProtoError:
+            return
+        if frame.degraded or frame.missing:
+            return
         with self._lock:
             self._fused.append(time.monotonic())
 

@@ -234,7 +234,14 @@ def write_sheet(sheet: MissSheet, out: Path) -> dict[str, Path]:
     return files
 
 
+# what a report holds only when its methods give it (the miss sheet needs UON, FPHT and Fusion-Prob;
+# a contact sheet needs a miss or a false positive to show; Fig. 6 the Fusion-Prob sweep)
+OPTIONAL_REPORT_FILES = ("misses.json", "misses_sheet.png", "false_positives_sheet.png", "fig6_detection_rate_vs_fp.png")
+
+
 def write_report(metrics: dict, out: Path, sheet: MissSheet | None = None) -> dict[str, Path]:
+    """The report's files in ``out``; an optional file this report does not hold is removed, so
+    that a folder reused for another run never shows the earlier run's sheets as this one's."""
     out.mkdir(parents=True, exist_ok=True)
     files = {"metrics": out / "metrics.json", "table": out / "table.md"}
     if sheet is not None:
@@ -243,6 +250,10 @@ def write_report(metrics: dict, out: Path, sheet: MissSheet | None = None) -> di
     files["table"].write_text(table_markdown(metrics))
     for p in write_plots(metrics, out):
         files[p.stem] = p
+    written = set(files.values())
+    for name in OPTIONAL_REPORT_FILES:
+        if out / name not in written:
+            (out / name).unlink(missing_ok=True)
     return files
 
 

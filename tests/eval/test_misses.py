@@ -78,3 +78,19 @@ def test_every_miss_has_its_reason_and_the_frame_it_belongs_to(tmp_path):
     assert len(doc["miss_list"]) == 3 and len(doc["false_positive_list"]) == 1
     assert files["misses_sheet"].exists() and files["false_positives_sheet"].exists()
     assert "3 missed instances" in files["table"].read_text()
+
+
+def test_a_report_without_the_sheet_leaves_no_earlier_sheet_behind(tmp_path):
+    """The same folder reused for an FPHT-only run: the miss sheet of the run before is not this run's."""
+    sheet = MissSheet("fusion-prob")
+    evaluation = Evaluation(["uon", "fpht", "fusion-prob"], sheet=sheet)
+    run_frames([frame()], lambda f: result(), evaluation)
+    first = write_report(evaluation.metrics("hand-made", "test"), tmp_path, sheet)
+    assert first["misses"].exists() and first["misses_sheet"].exists()
+    only_fpht = Evaluation(["fpht"])
+    run_frames([frame()], lambda f: result(), only_fpht)
+    second = write_report(only_fpht.metrics("hand-made", "test"), tmp_path)
+    assert "misses" not in second
+    assert not (tmp_path / "misses.json").exists() and not (tmp_path / "misses_sheet.png").exists()
+    assert not (tmp_path / "false_positives_sheet.png").exists()
+    assert second["metrics"].exists() and second["table"].exists()

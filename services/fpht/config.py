@@ -226,6 +226,15 @@ class FphtConfig(BaseModel):
                     "0.350 -> 0.275, data/valB2048 0.250 either way, data/tune2048b 0.375 -> 0.312, data/valB2048b "
                     "0.375 -> 0.250 (services/fpht/MODEL.md §12)")
 
+    reverse_evidence: bool = Field(
+        False,
+        description="after the reverse test a point's evidence is min(T, T_r), what both directions agree on: the "
+                    "cluster and stixel sums and the stixel's llr use it (False: T alone). On the four held-out sets "
+                    "the same detection at fewer false positives per frame (data/tune2048 0.300 -> 0.275, "
+                    "data/tune2048b 0.188 -> 0.125, data/valB2048 and data/valB2048b unchanged), but on the style-A "
+                    "test split one instance fewer (FPHT 72.7 -> 70.9 %), so off: no detection figure may get worse "
+                    "(services/fpht/MODEL.md §12)")
+
     @model_validator(mode="after")
     def _check(self) -> "FphtConfig":
         if self.min_distance_m >= self.max_distance_m:

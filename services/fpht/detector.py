@@ -8,7 +8,7 @@ stixels. SGM only initialises the search; the decision is a test on image intens
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 
 import cv2
 import numpy as np
@@ -549,6 +549,11 @@ def detect_grid(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, came
         bad = ~(t_r > cfg.gamma)  # the forward test's threshold (obstacle_points)
         inconsistent[pi[bad], pj[bad]] = True
         points &= ~inconsistent
+        if cfg.reverse_evidence:
+            # a point's evidence is what both directions agree on: the smaller of T and T_r
+            t = stats.t.copy()
+            t[pi, pj] = np.minimum(t[pi, pj], t_r)
+            stats = replace(stats, t=t)
     cols = stixels_from_points(points, stats, grid, camera, cfg, disparity.shape, disparity)
     diag = Diagnostics(patches=int(grid.shape[0] * grid.shape[1]), tested=int(stats.valid.sum()), on_tall=int(skip.sum()),
                        untestable=int(untestable.sum()), unmatched=int(unmatched.sum()), nearer=int(nearer.sum()),

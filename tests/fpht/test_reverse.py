@@ -109,3 +109,26 @@ def test_no_points_no_work_and_rows_it_was_not_prepared_for_are_refused():
     assert reverse_statistic(prepared, np.zeros(0, int), np.zeros(0, int), P, np.zeros(0), r.camera).shape == (0,)
     with pytest.raises(ValueError, match="above the prepared rows"):
         reverse_statistic(prepared, np.array([190]), np.array([300]), P, np.array([20.0]), r.camera)
+
+
+def test_the_evidence_both_directions_agree_on_decides_the_clusters():
+    """reverse_evidence (an option, off by default): a point counts min(T, T_r). The box is found
+    either way; on the plain road at a permissive working point no stixel's evidence (−llr) grows
+    with it and some shrinks."""
+    r = scenes.scene_native("box5")
+    frame, disp = scenes.native_messages("box5")
+    (obj,) = r.objects
+    for on in (False, True):
+        cols, _ = fpht_columns(frame, disp, FphtConfig(reverse_evidence=on, gamma=16.0, gamma_far=16.0))
+        assert match_frame(cols, r.labels, r.instances, ignore_band_px(r.camera.fx)).detected == {obj["instance_id"]}
+    loose = dict(gamma=2.0, gamma_far=2.0, min_cluster_t_sum=10.0, min_stixel_t_sum=5.0, near_min_stixel_t_sum=5.0,
+                 near_min_cluster_points=1)
+    frame, disp = scenes.native_messages("flat")
+    out = {}
+    for on in (False, True):
+        cols, _ = fpht_columns(frame, disp, FphtConfig(reverse_evidence=on, **loose))
+        out[on] = {(int(u), int(v)): -float(l) for u, v, l in zip(cols["u"], cols["v_bottom"], cols["llr"])}
+    shared = set(out[False]) & set(out[True])
+    assert shared
+    assert all(out[True][k] <= out[False][k] + 1e-4 for k in shared)
+    assert sum(out[True][k] for k in shared) < sum(out[False][k] for k in shared) - 0.5

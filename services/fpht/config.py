@@ -38,13 +38,14 @@ class FphtConfig(BaseModel):
     interleave: bool = Field(True, description="test odd grid columns only beside even-column candidates "
                                                "(about half the work; see detector.evaluate_patches)")
     chroma: Literal["off", "far", "all"] = Field(
-        "far",
-        description="also test two opponent-colour channels and add their T (services/fpht/chroma.py): in the far "
-                    "band only, in both bands (or on one grid), or not. Needs the right image in colour (the "
-                    "camera's right_grey off); a grey one is tested grey and counted (grey_input). 'far' on "
-                    "held-out frames (services/fpht/MODEL.md §11): data/tune2048 FPHT 55.6 → 60.3 % at 0.375 → "
-                    "0.425 FP per frame, data/valB2048 59.1 % at 0.333 either way; 'all' adds stixels beside "
-                    "near obstacles (valB2048 0.50 FP per frame)")
+        "all",
+        description="also test two opponent-colour channels and add their T (services/fpht/chroma.py): in both "
+                    "bands (or on one grid), in the far band only, or not. Needs the right image in colour (the "
+                    "camera's right_grey off); a grey one is tested grey and counted (grey_input). 'all' against "
+                    "'far' on the four held-out sets (services/fpht/MODEL.md §11): FPHT detection % / FP per frame "
+                    "data/tune2048 60.3/0.300 -> 61.9/0.300, data/valB2048 59.1/0.250 -> 59.1/0.333, data/tune2048b "
+                    "63.3/0.188 -> 63.3/0.250, data/valB2048b 62.5/0.125 -> 66.7/0.125 (one instance more in each "
+                    "style, near-band colour objects), FPHT CPU 1.15x")
     chroma_axes: list[Literal["rg", "by"]] = Field(
         ["rg", "by"], min_length=1,
         description="the opponent-colour channels chroma tests: 'rg' (R − G)/√2, 'by' (R + G − 2B)/√6. On "

@@ -91,7 +91,7 @@ def detect_bands(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, cam
         near_update["min_cluster_points"] = cfg.near_min_cluster_points
     near_cfg = band_cfg.model_copy(update=near_update)
     near_chroma = None
-    if colour and cfg.chroma == "all":
+    if colour and cfg.chroma in ("bands", "all"):
         near_chroma = chroma_pairs(*(resize_to(img, camera.width, camera.height)[n0:] for img in (left, right)),
                                    axes=cfg.chroma_axes)
     near_cols, near_diag = detect_grid(pl, pr, disparity[n0:], crop_camera(camera, n0, camera.height), near_cfg,

@@ -37,15 +37,18 @@ class FphtConfig(BaseModel):
                                description="free-space slant = slant_scale · B/H (1 = the flat road's)")
     interleave: bool = Field(True, description="test odd grid columns only beside even-column candidates "
                                                "(about half the work; see detector.evaluate_patches)")
-    chroma: Literal["off", "far", "all"] = Field(
-        "all",
-        description="also test two opponent-colour channels and add their T (services/fpht/chroma.py): in both "
-                    "bands (or on one grid), in the far band only, or not. Needs the right image in colour (the "
-                    "camera's right_grey off); a grey one is tested grey and counted (grey_input). 'all' against "
-                    "'far' on the four held-out sets (services/fpht/MODEL.md §11): FPHT detection % / FP per frame "
-                    "data/tune2048 60.3/0.300 -> 61.9/0.300, data/valB2048 59.1/0.250 -> 59.1/0.333, data/tune2048b "
-                    "63.3/0.188 -> 63.3/0.250, data/valB2048b 62.5/0.125 -> 66.7/0.125 (one instance more in each "
-                    "style, near-band colour objects), FPHT CPU 1.15x")
+    chroma: Literal["off", "far", "bands", "all"] = Field(
+        "bands",
+        description="also test two opponent-colour channels and add their T (services/fpht/chroma.py): 'far' in the "
+                    "far band only, 'bands' in both bands of a two-band frame, 'all' in both bands and on one grid "
+                    "(inputs no wider than the processing width), 'off' never; a one-grid frame is tested grey "
+                    "unless 'all'. Needs the right image in colour (the camera's right_grey off); a grey one is "
+                    "tested grey and counted (grey_input). 'bands' against 'far' on the four held-out sets "
+                    "(services/fpht/MODEL.md §11): FPHT detection % / FP per frame data/tune2048 60.3/0.300 -> "
+                    "61.9/0.300, data/valB2048 59.1/0.250 -> 59.1/0.333, data/tune2048b 63.3/0.188 -> 63.3/0.250, "
+                    "data/valB2048b 62.5/0.125 -> 66.7/0.125 (one instance more in each style, near-band colour "
+                    "objects), FPHT CPU 1.15x. On one grid it was not measured on held-out frames (a rendered "
+                    "1024 px box at 20 m came out 5.5 % too far with it)")
     chroma_axes: list[Literal["rg", "by"]] = Field(
         ["rg", "by"], min_length=1,
         description="the opponent-colour channels chroma tests: 'rg' (R − G)/√2, 'by' (R + G − 2B)/√6. On "

@@ -18,7 +18,7 @@ from services.common.bands import TALL_TEST_SPAN
 from services.common.geometry import depth_m, horizon_row, metric_height_m, road_disparity, road_slant
 from services.common.stixels import make_columns
 from services.fpht import kernels
-from services.fpht.chroma import add_channel
+from services.fpht.chroma import add_channel, chroma_pairs
 from services.fpht.clusters import label_clusters
 from services.fpht.config import FphtConfig
 from services.fpht.hypotheses import Grid, PatchStats, integral_sums, make_grid, patch_statistics, prepare
@@ -585,4 +585,14 @@ def detect(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, camera: C
         raise ValueError(f"disparity {disparity.shape} does not match the camera "
                          f"{(camera.height, camera.width)}; pass the camera at processing resolution")
     gl, gr = prepare_images(left, right, disparity.shape)
-    return detect_grid(gl, gr, disparity, camera, cfg)[0]
+    return detect_grid(gl, gr, disparity, camera, cfg, chroma=one_grid_chroma(left, right, disparity.shape, cfg))[0]
+
+
+def one_grid_chroma(left: np.ndarray, right: np.ndarray, shape: tuple[int, int],
+                    cfg: FphtConfig) -> list[tuple[np.ndarray, np.ndarray]] | None:
+    """The chroma channel pairs a one-grid test adds (``cfg.chroma`` "all" and both images in colour),
+    resized to the grid's (h, w) ``shape``; None otherwise."""
+    if cfg.chroma != "all" or left.ndim != 3 or right.ndim != 3:
+        return None
+    h, w = shape
+    return chroma_pairs(*(resize_to(img, w, h) for img in (left, right)), axes=cfg.chroma_axes)

@@ -13,16 +13,14 @@ from proto import messages as m
 from services.common.ego import on_ego
 from services.common.stixels import scale_columns, select
 from services.fpht.bands import detect_bands
-from services.fpht.chroma import chroma_pairs
 from services.fpht.config import FphtConfig
-from services.fpht.detector import Diagnostics, detect_grid, prepare_images
-from services.stereo.sgm import resize_to
+from services.fpht.detector import Diagnostics, detect_grid, one_grid_chroma, prepare_images
 
 
 def grey_only(frame: m.StereoFrame, disp: m.Disparity, cfg: FphtConfig) -> bool:
     """Whether ``cfg.chroma`` asks for the chroma channels on this frame but an image came grey
     (the camera's right_grey): the test then runs on grey alone."""
-    wanted = cfg.chroma == "all" or (cfg.chroma == "far" and disp.far_disparity is not None)
+    wanted = cfg.chroma == "all" or (cfg.chroma in ("far", "bands") and disp.far_disparity is not None)
     return wanted and not (frame.left.ndim == 3 and frame.right.ndim == 3)
 
 
@@ -37,11 +35,8 @@ def fpht_columns(frame: m.StereoFrame, disp: m.Disparity, cfg: FphtConfig) -> tu
     if d.shape != (disp.camera.height, disp.camera.width):
         raise ValueError(f"disparity {d.shape} does not match its camera {(disp.camera.height, disp.camera.width)}")
     grey = grey_only(frame, disp, cfg)
-    chroma = None
-    if cfg.chroma == "all" and not grey:
-        chroma = chroma_pairs(*(resize_to(img, d.shape[1], d.shape[0]) for img in (frame.left, frame.right)),
-                              axes=cfg.chroma_axes)
-    cols, diag = detect_grid(*prepare_images(frame.left, frame.right, d.shape), d, disp.camera, cfg, chroma=chroma)
+    cols, diag = detect_grid(*prepare_images(frame.left, frame.right, d.shape), d, disp.camera, cfg,
+                             chroma=one_grid_chroma(frame.left, frame.right, d.shape, cfg))
     diag.grey_input = int(grey)
     return scale_columns(cols, frame.camera.width / disp.camera.width), {"all": diag}
 

@@ -88,12 +88,31 @@ def test_a_box_the_grey_images_do_not_show_is_found_in_colour():
     disp = scenes._stereo_step(())(frame)
     (obj,) = box.objects
     found = {}
-    for chroma in ("off", "far"):
+    for chroma in ("off", "far", "bands"):
         cols, diag = fpht_columns(frame, disp, FphtConfig(chroma=chroma))
         found[chroma] = match_frame(cols, box.labels, box.instances, ignore_band_px(box.camera.fx))
-        assert (diag["far"].chroma_tested > 0) == (chroma == "far")
+        assert (diag["far"].chroma_tested > 0) == (chroma != "off")
+        assert (diag["near"].chroma_tested > 0) == (chroma == "bands")  # "far": the near band tests grey only
     assert found["off"].detected == set()
-    assert found["far"].detected == {obj["instance_id"]} and found["far"].n_fp == 0
+    for chroma in ("far", "bands"):
+        assert found[chroma].detected == {obj["instance_id"]} and found[chroma].n_fp == 0
+
+
+def test_one_grid_tests_colour_only_when_asked_for_all():
+    """A frame without a far band (input no wider than the processing width) is one grid: "bands" tests
+    it grey, as the detector's one-grid call does; "all" adds the chroma channels there too."""
+    from proto.messages import Disparity, Header, StereoFrame
+    from services.fpht.detector import detect
+
+    r = scenes.scene("box")
+    disp, cam = scenes.sgm("box")
+    frame = StereoFrame(header=Header("t", 0, 0), camera=r.camera, left=r.left, right=r.right)
+    dmsg = Disparity(header=Header("t", 0, 0), camera=cam, disparity=disp, input_width=r.camera.width)
+    for chroma in ("bands", "all"):
+        cfg = FphtConfig(chroma=chroma, gamma=16.0)
+        cols, diag = fpht_columns(frame, dmsg, cfg)
+        assert (diag["all"].chroma_tested > 0) == (chroma == "all")
+        np.testing.assert_array_equal(cols["u"], detect(r.left, r.right, disp, cam, cfg)["u"])
 
 
 def test_a_grey_right_image_is_tested_grey_and_counted():

@@ -38,9 +38,8 @@ STIXEL_FIELDS = m.STIXEL_INT_FIELDS + m.STIXEL_FLOAT_FIELDS
 TOLERANCE = {"disparity_px": 0.05, "disparity_share": 0.002, "heatmap_dn": 2, "stixel_float_rel": 1e-3}
 
 
-def steps(fpht_cfg=None):
-    """The nodes' steps with default configs (FPHT's: ``fpht_cfg`` when given), processing at the
-    recording's width."""
+def steps():
+    """The nodes' steps with default configs, processing at the recording's width."""
     from services.fpht.config import FphtConfig
     from services.fpht.step import fpht_step
     from services.fusion.config import FusionConfig
@@ -52,12 +51,12 @@ def steps(fpht_cfg=None):
 
     return Pipeline(stereo=StereoStep(StereoConfig(processing_width=WIDTH, num_disparities=48)),
                     uon=UonStep(UonConfig(input_width=WIDTH, intra_op_threads=1)),
-                    fpht=functools.partial(fpht_step, cfg=fpht_cfg or FphtConfig()), fusion=FusionConfig())
+                    fpht=functools.partial(fpht_step, cfg=FphtConfig()), fusion=FusionConfig())
 
 
-def outputs(frames, fpht_cfg=None) -> dict[str, np.ndarray]:
+def outputs(frames) -> dict[str, np.ndarray]:
     """Every step's output per frame, flattened into named arrays (the reference's layout)."""
-    pipe = steps(fpht_cfg)
+    pipe = steps()
     out: dict[str, np.ndarray] = {}
     for frame in frames:
         r = pipe.run_frame(frame)

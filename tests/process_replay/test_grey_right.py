@@ -1,7 +1,6 @@
-"""The camera's grey right image is the grey the steps make themselves: the recording replayed with
-its right images made grey as the camera makes them (services.camera.sources.stereo_message) gives
-exactly what the colour images give, FPHT's colour channels aside (they need the colour right image:
-FphtConfig.chroma; a grey one is tested grey and counted, tests/fpht/test_native.py)."""
+"""The camera's grey right image changes no step's output: the recording replayed with its right
+images made grey as the camera makes them (services.camera.sources.stereo_message) reproduces the
+reference, and exactly what the colour images give."""
 
 from __future__ import annotations
 
@@ -11,7 +10,6 @@ import numpy as np
 
 from services.camera.laf import FrameRef, LafFrame
 from services.camera.sources import stereo_message
-from services.fpht.config import FphtConfig
 from tests.process_replay import replay
 
 
@@ -27,8 +25,9 @@ def test_grey_right_images_give_the_reference_outputs_exactly():
     assert all(f.right.ndim == 3 for f in frames)  # the recording is colour: the comparison means something
     grey = [_grey(f) for f in frames]
     assert all(g.right.shape == f.right.shape[:2] for g, f in zip(grey, frames))
-    no_colour = FphtConfig(chroma="off")
-    colour_out, grey_out = replay.outputs(frames, no_colour), replay.outputs(grey, no_colour)
+    colour_out, grey_out = replay.outputs(frames), replay.outputs(grey)
+    with np.load(replay.REFERENCE) as ref:
+        assert not replay.differences(grey_out, dict(ref))
     assert colour_out.keys() == grey_out.keys()
     for k in colour_out:
         np.testing.assert_array_equal(grey_out[k], colour_out[k], err_msg=k)

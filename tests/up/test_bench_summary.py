@@ -70,3 +70,27 @@ def test_stage_table_turns_each_process_cpu_counter_into_ms_per_camera_frame():
     assert t["bus_kb_per_frame"] == {"camera.stereo": 3000.0, "camera.frame": 0.4}  # bytes since the span began
     assert t["bus_mb_per_frame_total"] == 3.0
     assert t["drop_reasons"] == {"uon: skipped: newer frame": 2}
+
+
+def test_the_bench_is_ready_only_on_a_complete_fused_frame():
+    """UpProcess.wait_ready counts fused frames with no stage missing: a degraded one (a stage still
+    starting) and an undecodable payload do not open the windows."""
+    import threading
+    from types import SimpleNamespace
+
+    from proto import messages as m
+    from proto.schema import encode
+    from services.bench.up_process import UpProcess
+
+    def sample(payload: bytes):
+        return SimpleNamespace(payload=SimpleNamespace(to_bytes=lambda: payload))
+
+    def frame(**kw):
+        return encode(m.StixelFrame.from_columns(m.Header("synth", 1, 5), "fusion", 8, {}, **kw))
+
+    up = SimpleNamespace(_lock=threading.Lock(), _fused=[])
+    UpProcess._on_fused(up, sample(frame(degraded=True, missing=["fpht"])))
+    UpProcess._on_fused(up, sample(b"not msgpack"))
+    assert up._fused == []
+    UpProcess._on_fused(up, sample(frame()))
+    assert len(up._fused) == 1

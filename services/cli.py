@@ -50,7 +50,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    retain_freed_memory()  # eval, bench and detect handle the frames as the services do
+    # every lostcargo process starts here (the services through `service`, the gateway, eval, bench)
+    retain_freed_memory()
     return int(importlib.import_module(args._module).run(args) or 0)
 
 

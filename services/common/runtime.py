@@ -35,7 +35,6 @@ from proto import messages as m
 from proto import streams
 from proto.codec import decode_obj
 from proto.schema import decode, encode, from_obj
-from services.common.allocator import retain_freed_memory
 from services.common.status import StatusPublisher, default_instance, rate_hz
 
 log = logging.getLogger(__name__)
@@ -439,7 +438,6 @@ def pin_threads(n: int | None = None) -> int:
 def run_service(service: Service) -> int:
     """Run a service in the foreground until SIGINT / SIGTERM, then close its session."""
     threads = pin_threads()
-    retain_freed_memory()  # services.common.allocator
     log.info("%s: %s threads per library pool", service.name, threads or "default")
 
     def on_signal(signum: int, _frame: Any) -> None:

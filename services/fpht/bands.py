@@ -73,7 +73,7 @@ def detect_bands(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, cam
     # (cars reaching up into its rows) read as that value there
     far_max = float(road_disparity(np.array([v1 - far_row0 - 1]), far_camera)[0]) if cfg.far_range_limit else None
     far_chroma = None
-    if colour and cfg.chroma != "off":
+    if colour and cfg.chroma_in("far"):
         far_chroma = chroma_pairs(left[far_row0:v1], right[far_row0:v1], cfg.chroma_axes)
     far_cols, far_diag = detect_grid(gl[far_row0:v1].astype(np.float32), gr[far_row0:v1].astype(np.float32),
                                      far, far_camera, far_cfg, max_disparity=far_max, chroma=far_chroma)
@@ -91,7 +91,7 @@ def detect_bands(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, cam
         near_update["min_cluster_points"] = cfg.near_min_cluster_points
     near_cfg = band_cfg.model_copy(update=near_update)
     near_chroma = None
-    if colour and cfg.chroma in ("bands", "all"):
+    if colour and cfg.chroma_in("near"):
         near_chroma = chroma_pairs(*(resize_to(img, camera.width, camera.height)[n0:] for img in (left, right)),
                                    axes=cfg.chroma_axes)
     near_cols, near_diag = detect_grid(pl, pr, disparity[n0:], crop_camera(camera, n0, camera.height), near_cfg,

@@ -13,6 +13,10 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from services.stereo.config import FAR_SPLIT_M
 
 
+# the grids each FphtConfig.chroma mode tests in colour
+_CHROMA_GRIDS = {"off": (), "far": ("far",), "bands": ("far", "near"), "all": ("far", "near", "grid")}
+
+
 class FphtConfig(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
@@ -238,6 +242,11 @@ class FphtConfig(BaseModel):
                     "data/tune2048b 0.188 -> 0.125, data/valB2048 and data/valB2048b unchanged), but on the style-A "
                     "test split one instance fewer (FPHT 72.7 -> 70.9 %), so off: no detection figure may get worse "
                     "(services/fpht/MODEL.md §12)")
+
+    def chroma_in(self, where: Literal["far", "near", "grid"]) -> bool:
+        """Whether ``chroma`` tests the colour channels in the far band, the near band, or on the one
+        grid of an input no wider than the processing width."""
+        return where in _CHROMA_GRIDS[self.chroma]
 
     @model_validator(mode="after")
     def _check(self) -> "FphtConfig":

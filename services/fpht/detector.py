@@ -590,9 +590,9 @@ def detect(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, camera: C
 
 def one_grid_chroma(left: np.ndarray, right: np.ndarray, shape: tuple[int, int],
                     cfg: FphtConfig) -> list[tuple[np.ndarray, np.ndarray]] | None:
-    """The chroma channel pairs a one-grid test adds (``cfg.chroma`` "all" and both images in colour),
+    """The chroma channel pairs a one-grid test adds (``cfg.chroma_in("grid")``, both images in colour),
     resized to the grid's (h, w) ``shape``; None otherwise."""
-    if cfg.chroma != "all" or left.ndim != 3 or right.ndim != 3:
+    if not cfg.chroma_in("grid") or left.ndim != 3 or right.ndim != 3:
         return None
     h, w = shape
     return chroma_pairs(*(resize_to(img, w, h) for img in (left, right)), axes=cfg.chroma_axes)

@@ -667,11 +667,10 @@ def reverse_points(left, right, v_s, u_s, P, alpha, d_row, deltas, sigma, model_
         for p in range(P):
             _cubic_run(right, v + p, x, P, ref, p)
         mean = _total(ref) / float(P * P)
-        er = 0.0
         for p in range(P):
             for q in range(P):
                 ref[p, q] = np.float32(ref[p, q] - mean)
-                er += np.float64(ref[p, q]) * np.float64(ref[p, q])
+        er = _energy(ref)
         if er / (P * P) < min_texture_snr * sigma * sigma:
             continue
         own = left[v:v + P, u:u + P]

@@ -20,7 +20,7 @@ from services.fpht.detector import Diagnostics, detect_grid, one_grid_chroma, pr
 def grey_only(frame: m.StereoFrame, disp: m.Disparity, cfg: FphtConfig) -> bool:
     """Whether ``cfg.chroma`` asks for the chroma channels on this frame but an image came grey
     (the camera's right_grey): the test then runs on grey alone."""
-    wanted = cfg.chroma == "all" or (cfg.chroma in ("far", "bands") and disp.far_disparity is not None)
+    wanted = cfg.chroma_in("far") if disp.far_disparity is not None else cfg.chroma_in("grid")
     return wanted and not (frame.left.ndim == 3 and frame.right.ndim == 3)
 
 

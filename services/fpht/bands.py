@@ -76,7 +76,8 @@ def detect_bands(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, cam
     if colour and cfg.chroma_in("far"):
         far_chroma = chroma_pairs(left[far_row0:v1], right[far_row0:v1], cfg.chroma_axes)
     far_cols, far_diag = detect_grid(gl[far_row0:v1].astype(np.float32), gr[far_row0:v1].astype(np.float32),
-                                     far, far_camera, far_cfg, max_disparity=far_max, chroma=far_chroma)
+                                     far, far_camera, far_cfg, max_disparity=far_max, chroma=far_chroma,
+                                     where="far")
     far_cols = _shift_rows(far_cols, far_row0)
     far_cols = select(far_cols, bands.owner(far_cols["v_bottom"]))
 
@@ -95,7 +96,7 @@ def detect_bands(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, cam
         near_chroma = chroma_pairs(*(resize_to(img, camera.width, camera.height)[n0:] for img in (left, right)),
                                    axes=cfg.chroma_axes)
     near_cols, near_diag = detect_grid(pl, pr, disparity[n0:], crop_camera(camera, n0, camera.height), near_cfg,
-                                       chroma=near_chroma)
+                                       chroma=near_chroma, where="near")
     near_cols = scale_columns(_shift_rows(near_cols, n0), 1.0 / s)
     near_cols = select(near_cols, ~bands.owner(near_cols["v_bottom"]))
     if cfg.drop_tall_surfaces:

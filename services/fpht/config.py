@@ -234,6 +234,14 @@ class FphtConfig(BaseModel):
                     "0.350 -> 0.275, data/valB2048 0.250 either way, data/tune2048b 0.375 -> 0.312, data/valB2048b "
                     "0.375 -> 0.250 (services/fpht/MODEL.md §12)")
 
+    edge_strip: Literal["off", "near", "all"] = Field(
+        "near",
+        description="leave out obstacle points whose patch's evidence (the columns the obstacle plane explains "
+                    "better) lies right of the point's own cell: road beside an obstacle's left edge that the right "
+                    "camera cannot see (services/fpht/evidence.py). 'near': in the near band; 'all': also in the far "
+                    "band and on the one grid of a narrower input. On six held-out sets (112 frames, 185 instances; "
+                    "services/fpht/MODEL.md §13) 'near' keeps all 117 detections at 27 instead of 38 false "
+                    "positives; 'all' has 20 but loses 9 instances")
     reverse_evidence: bool = Field(
         False,
         description="after the reverse test a point's evidence is min(T, T_r), what both directions agree on: the "
@@ -242,6 +250,10 @@ class FphtConfig(BaseModel):
                     "data/tune2048b 0.188 -> 0.125, data/valB2048 and data/valB2048b unchanged), but on the style-A "
                     "test split one instance fewer (FPHT 72.7 -> 70.9 %), so off: no detection figure may get worse "
                     "(services/fpht/MODEL.md §12)")
+
+    def edge_strip_in(self, where: Literal["far", "near", "grid"]) -> bool:
+        """Whether ``edge_strip`` tests the points of the far band, the near band or the one grid."""
+        return self.edge_strip == "all" or (self.edge_strip == "near" and where == "near")
 
     def chroma_in(self, where: Literal["far", "near", "grid"]) -> bool:
         """Whether ``chroma`` tests the colour channels in the far band, the near band, or on the one

@@ -9,6 +9,7 @@ stixels. SGM only initialises the search; the decision is a test on image intens
 from __future__ import annotations
 
 from dataclasses import dataclass, fields, replace
+from typing import Literal
 
 import cv2
 import numpy as np
@@ -21,6 +22,7 @@ from services.fpht import kernels
 from services.fpht.chroma import add_channel, chroma_pairs
 from services.fpht.clusters import label_clusters
 from services.fpht.config import FphtConfig
+from services.fpht.evidence import evidence_column
 from services.fpht.hypotheses import Grid, PatchStats, integral_sums, make_grid, patch_statistics, prepare
 from services.fpht.reverse import Channel, reverse_statistic
 from services.fpht.visibility import hidden_behind_nearer, hidden_share, tall_share, tall_surface_mask
@@ -177,7 +179,7 @@ def _evaluate_channel(left: np.ndarray, right: np.ndarray, grid: Grid, alpha0: n
               free_slants=inclined_slants(camera, np.deg2rad(cfg.free_inclination_max_deg),
                                           cfg.free_inclination_samples))
     slant = cfg.slant_scale * road_slant(camera)
-    channel = Channel.of(prepared) if cfg.reverse_test else None
+    channel = Channel.of(prepared) if cfg.reverse_test or cfg.edge_strip != "off" else None
     if not cfg.interleave or len(grid.u_s) < 3:
         return patch_statistics(left, right, grid, alpha0, slant, skip=skip, **kw), channel
     even = Grid(grid.v_s, grid.u_s[::2], grid.size)
@@ -447,6 +449,7 @@ class Diagnostics:
     chroma_tested: int = 0  # patches also tested on a chroma channel (services.fpht.chroma)
     grey_input: int = 0  # band runs that wanted chroma but got a grey image (the camera's right_grey)
     inconsistent: int = 0  # obstacle points left out by the reverse test (services.fpht.reverse)
+    beside_edge: int = 0  # obstacle points left out: road beside an obstacle's left edge (services.fpht.evidence)
 
     def __add__(self, other: "Diagnostics") -> "Diagnostics":
         return Diagnostics(*(getattr(self, f.name) + getattr(other, f.name) for f in fields(self)))
@@ -479,10 +482,12 @@ def on_tall_patches(tall: np.ndarray, grid: Grid, cfg: FphtConfig) -> np.ndarray
 
 def detect_grid(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, camera: CameraModel,
                 cfg: FphtConfig, max_disparity: float | None = None,
-                chroma: list[tuple[np.ndarray, np.ndarray]] | None = None) -> tuple[dict[str, np.ndarray], Diagnostics]:
+                chroma: list[tuple[np.ndarray, np.ndarray]] | None = None,
+                where: Literal["far", "near", "grid"] = "grid") -> tuple[dict[str, np.ndarray], Diagnostics]:
     """FPHT stixels and counts on one grid: float32 grey images, disparity and camera of one size.
 
     ``chroma``: (left, right) chroma channel pairs of the same size, tested too (:func:`evaluate_patches`).
+    ``where``: which grid this is, a band of services.fpht.bands or the one grid (``cfg.edge_strip_in``).
 
     ``max_disparity``: the end of a band's SGM range (services.fpht.bands). SGM there reports any
     nearer surface at about that value, so such pixels always occlude (at least as much as that
@@ -536,6 +541,15 @@ def detect_grid(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, came
         hid = behind > cfg.max_hidden_share
         untestable[pi[hid], pj[hid]] = True
         points[pi[hid], pj[hid]] = False
+    beside_edge = np.zeros(grid.shape, bool)
+    if cfg.edge_strip_in(where) and channels and points.any():
+        # road beside an obstacle's left edge passes on the edge's columns (services.fpht.evidence)
+        pi, pj = np.nonzero(points)
+        col = evidence_column(channels[0], grid.v_s[pi], grid.u_s[pj], grid.size, stats.alpha_o[pi, pj],
+                              stats.alpha_f[pi, pj], camera)
+        right_of_cell = col > grid.u_c[pj] + cfg.stride_u_px / 2.0
+        beside_edge[pi[right_of_cell], pj[right_of_cell]] = True
+        points &= ~beside_edge
     inconsistent = np.zeros(grid.shape, bool)
     kept = _kept_points(points, stats, cfg) if cfg.reverse_test and points.any() else None
     if kept is not None:
@@ -558,7 +572,8 @@ def detect_grid(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, came
     diag = Diagnostics(patches=int(grid.shape[0] * grid.shape[1]), tested=int(stats.valid.sum()), on_tall=int(skip.sum()),
                        untestable=int(untestable.sum()), unmatched=int(unmatched.sum()), nearer=int(nearer.sum()),
                        points=int(points.sum()),
-                       stixels=len(cols["u"]), chroma_tested=chroma_tested, inconsistent=int(inconsistent.sum()))
+                       stixels=len(cols["u"]), chroma_tested=chroma_tested, inconsistent=int(inconsistent.sum()),
+                       beside_edge=int(beside_edge.sum()))
     return cols, diag
 
 

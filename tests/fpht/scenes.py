@@ -87,6 +87,10 @@ NATIVE_SPECS = {
     "flat": lambda: simple_scene(),
     # a 20 cm box at 10 m: in the near band (the bands split at 18 m)
     "box_near": lambda: simple_scene(obstacles=[dict(BOX5, distance_m=10.0, height_m=0.2)]),
+    # a 40 cm box, 80 cm wide, at 11 m left of the lane's centre: its left edge hides a strip of
+    # road up to 9 px wide from the right camera, which SGM fattens the box over
+    "box_near_edge": lambda: simple_scene(obstacles=[dict(BOX5, distance_m=11.0, lateral_m=-0.5, width_m=0.8,
+                                                          height_m=0.4)]),
 }
 
 

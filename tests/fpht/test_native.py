@@ -197,6 +197,24 @@ def test_nothing_beside_a_parked_car_is_an_obstacle():
     assert run("car", tall_surface_reach_px=8)[3].n_fp > 0
 
 
+def test_road_beside_a_near_obstacles_left_edge_is_not_an_obstacle():
+    """Left of a near box's left edge lies road the right camera cannot see; a patch there passes
+    on the edge's columns and, placed at its centre, would make a stixel on that road. Its
+    evidence lies right of its own cell, so it is left out and counted (FphtConfig.edge_strip)."""
+    r, cols, off, m_off = run("box_near_edge", edge_strip="off")
+    (obj,) = r.objects
+    left_edge = obj["bbox"][0]
+    assert m_off.n_fp >= 1  # without the rule: a false positive ...
+    fp = np.flatnonzero(m_off.fp)
+    assert (cols["u"][fp] + cols["width"][fp] <= left_edge).all()  # ... just left of the box
+    assert off["near"].beside_edge == 0
+    _, _, on, m_on = run("box_near_edge")
+    assert m_on.n_fp == 0
+    assert m_on.detected == {obj["instance_id"]}
+    assert on["near"].beside_edge > 0
+    assert on["far"].beside_edge == 0  # 'near': the far band's points are all kept
+
+
 def test_near_band_stixels_are_stixel_width_input_px_wide():
     r, cols, _, m = run("box_near")
     (obj,) = r.objects

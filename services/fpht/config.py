@@ -240,7 +240,7 @@ class FphtConfig(BaseModel):
                     "better) lies right of the point's own cell: road beside an obstacle's left edge that the right "
                     "camera cannot see (services/fpht/evidence.py). 'near': in the near band; 'all': also in the far "
                     "band and on the one grid of a narrower input. On six held-out sets (112 frames, 185 instances; "
-                    "services/fpht/MODEL.md §13) 'near' keeps all 117 detections at 27 instead of 38 false "
+                    "services/fpht/MODEL.md §14) 'near' keeps all 117 detections at 27 instead of 38 false "
                     "positives; 'all' has 20 but loses 9 instances")
     reverse_evidence: bool = Field(
         False,

@@ -238,10 +238,12 @@ class FphtConfig(BaseModel):
         "near",
         description="leave out obstacle points whose patch's evidence (the columns the obstacle plane explains "
                     "better) lies right of the point's own cell: road beside an obstacle's left edge that the right "
-                    "camera cannot see (services/fpht/evidence.py). 'near': in the near band; 'all': also in the far "
-                    "band and on the one grid of a narrower input. On six held-out sets (112 frames, 185 instances; "
-                    "services/fpht/MODEL.md §14) 'near' keeps all 117 detections at 27 instead of 38 false "
-                    "positives; 'all' has 20 but loses 9 instances")
+                    "camera cannot see (services/fpht/evidence.py). 'near': points on road nearer than split_m, in "
+                    "the near band and on the one grid of a narrower input; 'all': every point, the far band's too. "
+                    "On six held-out sets at 2048 px (112 frames, 185 instances; services/fpht/MODEL.md §14) 'near' "
+                    "keeps all 117 detections at 27 instead of 38 false positives, 'all' has 20 but loses 9 "
+                    "instances; at 1024 px (one grid, 40 frames, 66 instances) 'near' 22 of 66 at 23 instead of 38 "
+                    "false positives")
     reverse_evidence: bool = Field(
         False,
         description="after the reverse test a point's evidence is min(T, T_r), what both directions agree on: the "
@@ -252,8 +254,8 @@ class FphtConfig(BaseModel):
                     "(services/fpht/MODEL.md §12)")
 
     def edge_strip_in(self, where: Literal["far", "near", "grid"]) -> bool:
-        """Whether ``edge_strip`` tests the points of the far band, the near band or the one grid."""
-        return self.edge_strip == "all" or (self.edge_strip == "near" and where == "near")
+        """Whether ``edge_strip`` tests (some of) the points of the far band, the near band or the one grid."""
+        return self.edge_strip == "all" or (self.edge_strip == "near" and where != "far")
 
     def chroma_in(self, where: Literal["far", "near", "grid"]) -> bool:
         """Whether ``chroma`` tests the colour channels in the far band, the near band, or on the one

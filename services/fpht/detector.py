@@ -545,6 +545,9 @@ def detect_grid(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, came
     if cfg.edge_strip_in(where) and channels and points.any():
         # road beside an obstacle's left edge passes on the edge's columns (services.fpht.evidence)
         pi, pj = np.nonzero(points)
+        if cfg.edge_strip == "near":  # where the road is nearer than split_m (the near band's range)
+            near = grid.v_c[pi] >= road_row(cfg.split_m, camera)
+            pi, pj = pi[near], pj[near]
         col = evidence_column(channels[0], grid.v_s[pi], grid.u_s[pj], grid.size, stats.alpha_o[pi, pj],
                               stats.alpha_f[pi, pj], camera)
         right_of_cell = col > grid.u_c[pj] + cfg.stride_u_px / 2.0

@@ -33,6 +33,10 @@ SPECS = {
     "flat": lambda: simple_scene(),
     # a 20 cm box at 10 m: in the near band (the bands split at 18 m)
     "box_near": lambda: simple_scene(obstacles=[dict(BOX5, distance_m=10.0, height_m=0.2)]),
+    # a 40 cm box, 80 cm wide, at 8 m left of the lane's centre: its left edge hides road from the
+    # right camera (the one-grid case of the native "box_near_edge")
+    "box_edge_8m": lambda: simple_scene(obstacles=[dict(BOX5, distance_m=8.0, lateral_m=-0.5, width_m=0.8,
+                                                        height_m=0.4)]),
 }
 
 

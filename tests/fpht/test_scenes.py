@@ -44,6 +44,19 @@ def test_box_of_20_cm_at_20_m_is_found_at_its_distance():
         assert u0 - 16 <= cols["u"][i] <= u1 + 16 and v0 - 8 <= cols["v_top"][i] <= v1 + 8
 
 
+def test_the_one_grid_leaves_out_road_beside_a_near_obstacles_left_edge():
+    """On the one grid of a narrower input the road beside a near box's left edge, hidden from the
+    right camera, gives fewer false positives with the edge-strip rule (FphtConfig.edge_strip)."""
+    r, off = run("box_edge_8m", edge_strip="off")
+    _, on = run("box_edge_8m")
+    m_off, m_on = judged(r, off), judged(r, on)
+    (obj,) = r.objects
+    assert m_off.n_fp >= 2
+    assert (off["u"][m_off.fp] + off["width"][m_off.fp] <= obj["bbox"][0]).all()  # all left of the box
+    assert m_on.n_fp < m_off.n_fp
+    assert m_on.detected == m_off.detected == {obj["instance_id"]}
+
+
 @pytest.mark.parametrize("cfg", [SENSITIVE, {}])
 @pytest.mark.parametrize("name", ["mark", "shadow"])
 def test_marking_and_shadow_of_the_same_size_are_not_obstacles(name, cfg):

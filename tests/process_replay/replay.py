@@ -3,7 +3,7 @@ outputs compared with the reference outputs stored beside the recording.
 
 The recording (``frames.mcap``) holds camera.stereo messages as the camera published them; the
 steps are those the nodes call (stereo, UON heat map + stixels, FPHT, fusion) with the shipped
-default configs, apart from the processing width (the recording is small). An intentional change
+default configs, apart from the processing width (the recording is small) and UON's float graph. An intentional change
 of what a step computes updates the references with one command:
 
     .venv/bin/python -m tests.process_replay.replay --update
@@ -46,11 +46,14 @@ def steps():
     from services.fusion.pipeline import Pipeline
     from services.stereo.config import StereoConfig
     from services.stereo.step import StereoStep
-    from services.uon.config import UonConfig
+    from services.uon.config import FLOAT_MODEL, UonConfig
     from services.uon.step import UonStep
 
+    # UON runs its float graph here: onnxruntime's int8 kernels (the CPU default) give results that
+    # depend on the CPU's instruction set (between two of our machines a probability moved by 28/255),
+    # so an int8 reference would pin the machine it was made on; the float graph moves by rounding only
     return Pipeline(stereo=StereoStep(StereoConfig(processing_width=WIDTH, num_disparities=48)),
-                    uon=UonStep(UonConfig(input_width=WIDTH, intra_op_threads=1)),
+                    uon=UonStep(UonConfig(input_width=WIDTH, intra_op_threads=1, model_path=FLOAT_MODEL)),
                     fpht=functools.partial(fpht_step, cfg=FphtConfig()), fusion=FusionConfig())
 
 

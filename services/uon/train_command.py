@@ -33,7 +33,7 @@ def _defaults():
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     d = _defaults()
     a = parser.add_argument
-    a("--data", required=True, nargs="+", help="Lost and Found style folders holding a train split (rendered style A, "
+    a("--data", required=True, nargs="+", help="Lost and Found style folders holding a train split (rendered training styles A and C, "
       "imported real frames; never a test split or a held-out style)")
     a("--out", default=d["out"], help=f"ONNX file to write (default {d['out']})")
     a("--arch", default=d["arch"], choices=("fast", "googlenet"),

@@ -36,7 +36,8 @@ def test_held_out_palette_colours_are_far_from_every_training_colour():
             assert min(np.abs(c - t).max() for t in train) > 0.03, c
 
 
-def test_rendering_style_b_calls_only_style_b_generators(monkeypatch):
+@pytest.mark.parametrize("style", sorted(styles.STYLES))
+def test_rendering_a_style_calls_only_its_own_generators(monkeypatch, style):
     called = []
 
     def spy(style, slot, fn):
@@ -49,9 +50,9 @@ def test_rendering_style_b_calls_only_style_b_generators(monkeypatch):
         wrapped = {slot: spy(name, slot, fn) for slot, fn in st.generators().items()}
         monkeypatch.setitem(styles.STYLES, name, styles.Style(name=name, palettes=st.palettes, **wrapped))
     rng = np.random.default_rng(3)
-    spec = random_scene(rng, "test", "B")
+    spec = random_scene(rng, "test", style)
     render_mod.render(spec, random_camera(np.random.default_rng(1), 128), noise_sigma=0)
-    assert called and {s for s, _ in called} == {"B"}
+    assert called and {s for s, _ in called} == {style}
     assert {"road", "sky", "lighting", "draw_light"} <= {slot for _, slot in called}
 
 
@@ -64,6 +65,17 @@ def test_held_out_style_never_makes_training_data():
     styles.check_trainable(frame_ref(1, 0, 20, "A").scene)  # the training style passes
     with pytest.raises(ValueError, match="unknown render style"):
         random_scene(np.random.default_rng(0), "test", "Z")
+
+
+def test_the_second_training_style_is_a_look_of_its_own():
+    # style C exists so that training sees more than one look: it shares no generator with style A
+    a, c = styles.STYLES["A"].generators(), styles.STYLES["C"].generators()
+    assert not {id(f) for f in a.values()} & {id(f) for f in c.values()}
+    assert "C" in styles.TRAIN_STYLES
+    spec = random_scene(np.random.default_rng(5), "train", "C")
+    styles.check_trainable(frame_ref(1, 0, 20, "C").scene)
+    img = render_mod.render(spec, random_camera(np.random.default_rng(1), 256), noise_sigma=0)
+    assert img.left.std() > 5 and (img.labels == 1).mean() > 0.1  # a textured picture with a road in it
 
 
 def test_style_a_scenes_are_unchanged_by_the_style_registry():

@@ -3,7 +3,8 @@
 A style names one generator for every appearance slot (road surface, kerbside, kerb, walls,
 backdrop, object surfaces, sky, lighting, the draw of the light, the colour palettes). Style A
 makes the training data (palette ``train``) and the in-style test split (palette ``test``);
-style B is the **held-out family**: it shares no generator and no palette colour with style A,
+style C is a second training family (palette ``C``, :mod:`services.camera.synth.stylec`) so that
+training sees more than one look; style B is the **held-out family**: it shares no generator and no palette colour with style A,
 renders only test splits (``lostcargo synth --style B --split test``) and training refuses its
 frames (:func:`check_trainable`). Its figures are the project's measure of generalisation.
 """
@@ -15,9 +16,9 @@ from typing import Callable
 
 import numpy as np
 
-from services.camera.synth import shade, styleb
+from services.camera.synth import shade, styleb, stylec
 
-TRAIN_STYLES = ("A",)  # the only styles training data may come from
+TRAIN_STYLES = ("A", "C")  # the only styles training data may come from
 HELD_OUT_STYLES = ("B",)
 
 
@@ -63,12 +64,28 @@ def _light_b(rng: np.random.Generator):
                      sun_rgb=sun_rgb, ambient_rgb=amb_rgb, haze_m=float(u(150, 900)))
 
 
+def _light_c(rng: np.random.Generator):
+    """Hard, high-contrast sun at any height, a faint tint, a thin coloured haze."""
+    from services.camera.synth.scene import LightSpec
+
+    u = rng.uniform
+    tint = rng.uniform(0.9, 1.0, 3)
+    top = (float(u(0.15, 0.35)), float(u(0.35, 0.55)), float(u(0.75, 1.0)))
+    hor = (float(u(0.8, 1.0)), float(u(0.82, 0.98)), float(u(0.78, 0.95)))
+    return LightSpec(sun_elevation_rad=float(u(0.15, 1.4)), sun_azimuth_rad=float(u(-3.0, 3.0)), sun=float(u(0.6, 1.3)),
+                     ambient=float(u(0.12, 0.4)), sky_top=top, sky_horizon=hor, clouds=float(u(0.0, 0.8)),
+                     sun_rgb=tuple(float(t) for t in tint), ambient_rgb=tuple(float(t) for t in tint[::-1]),
+                     haze_m=float(u(400, 4000)))
+
+
 STYLES: dict[str, Style] = {
     "A": Style("A", shade.asphalt_albedo, shade.raised_albedo, shade.curb_albedo, shade.wall_albedo,
                shade.backdrop_albedo, shade.prim_albedo, shade.sky_radiance, shade.lambert, _light_a,
                ("train", "test")),
     "B": Style("B", styleb.road_surface, styleb.raised_surface, styleb.curb_surface, styleb.wall_surface,
                styleb.backdrop_surface, styleb.object_surface, styleb.sky, styleb.lighting, _light_b, ("B",)),
+    "C": Style("C", stylec.road_surface, stylec.raised_surface, stylec.curb_surface, stylec.wall_surface,
+               stylec.backdrop_surface, stylec.object_surface, stylec.sky, stylec.lighting, _light_c, ("C",)),
 }
 
 

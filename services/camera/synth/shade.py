@@ -257,7 +257,7 @@ def raised_albedo(world: World, p: np.ndarray, f: np.ndarray) -> np.ndarray:
     seed = world.spec.seed
     x, z = p[:, 0], p[:, 2]
     s = world.lateral(x, z)
-    beyond = np.where(s > 0, s - road.right_m, -road.left_m - s)
+    beyond = world.beyond_kerb(s)
     walk = (beyond < road.sidewalk_m)
     tiles = 1 - 0.35 * np.maximum(tx.periodic_coverage(s + 0.01, 0.015, 0.3, f), tx.periodic_coverage(z, 0.015, 0.3, f))
     n = tx.fbm2(x, z, f, seed + 21, finest=0.008, coarsest=0.5)

@@ -76,7 +76,7 @@ def raised_surface(world: World, p: np.ndarray, f: np.ndarray) -> np.ndarray:
     road, seed = world.spec.road, world.spec.seed
     x, z = p[:, 0], p[:, 2]
     s = world.lateral(x, z)
-    beyond = np.where(s > 0, s - road.right_m, -road.left_m - s)
+    beyond = world.beyond_kerb(s)
     flags = 0.8 + 0.4 * cells(s, z, 0.9, seed + 3)
     flags *= 1 - 0.5 * np.maximum(tx.periodic_coverage(s, 0.02, 0.9, f), tx.periodic_coverage(z, 0.02, 0.9, f))
     walk = _rgb(road.sidewalk)[None, :] * flags[:, None]

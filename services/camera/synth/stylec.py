@@ -69,7 +69,7 @@ def raised_surface(world: World, p: np.ndarray, f: np.ndarray) -> np.ndarray:
     road, seed = world.spec.road, world.spec.seed
     x, z = p[:, 0], p[:, 2]
     s = world.lateral(x, z)
-    beyond = np.where(s > 0, s - road.right_m, -road.left_m - s)
+    beyond = world.beyond_kerb(s)
     row = np.floor(s / 0.1)
     offset = (row % 2) * 0.1  # every other course shifted by half a brick
     brick = tx.value2(np.floor((z + offset) / 0.2) * 0.2, row * 0.1, 0.05, seed + 311)

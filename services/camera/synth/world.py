@@ -140,6 +140,10 @@ class World:
     def on_road(self, s):
         return (s >= -self.left) & (s <= self.right)
 
+    def beyond_kerb(self, s):
+        """Distance (m) of lateral position ``s`` past the nearer kerb line (the kerbside surfaces' coordinate)."""
+        return np.where(s > 0, s - self.right, -self.left - s)
+
     def ground_point(self, distance_m: float, lateral_m: float, raised: bool = False) -> np.ndarray:
         z = float(distance_m)
         y = float(self.height(z)) + (self.hc if raised else 0.0)

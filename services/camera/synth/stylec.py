@@ -27,16 +27,10 @@ def _rgb(c) -> np.ndarray:
 
 def ridged2(x, y, footprint, seed: int, finest: float, coarsest: float, gain: float = 0.7) -> np.ndarray:
     """Band-limited ridged noise, zero mean, amplitude ~0.3: sharp creases along the level set v = 0.5."""
-    out = np.zeros(np.shape(x), np.float32)
-    lam, amp, k, total = coarsest, 1.0, 0, 0.0
-    while lam >= finest * 0.999:
-        w = tx.band_weight(lam, footprint)
-        if np.any(w > 0):
-            v = tx.value2(x, y, lam, seed + 157 * k)
-            out += ((1.0 - np.abs(2.0 * v - 1.0)) - 0.5) * (amp * w)
-        total += amp
-        lam, amp, k = lam / 2.0, amp * gain, k + 1
-    return out * np.float32(0.9 / max(total, 1e-6) ** 0.5)
+    def ridge(lam, k):
+        return 1.0 - np.abs(2.0 * tx.value2(x, y, lam, seed + 157 * k) - 1.0)
+
+    return tx.octaves(ridge, np.shape(x), footprint, finest, coarsest, gain) * np.float32(0.9)
 
 
 def _lines(a, spacing: float, width: float, f) -> np.ndarray:

@@ -69,7 +69,7 @@ def band_weight(wavelength: float, footprint: np.ndarray) -> np.ndarray:
     return np.clip(wavelength / (2.0 * footprint) - 1.0, 0.0, 1.0).astype(np.float32)
 
 
-def _octaves(noise, shape, footprint, finest: float, coarsest: float, gain: float) -> np.ndarray:
+def octaves(noise, shape, footprint, finest: float, coarsest: float, gain: float) -> np.ndarray:
     """Sum of ``noise(wavelength, octave) - 0.5`` over octaves coarsest … finest (m), each weighted
     by how well the pixel footprint resolves it, normalised to a roughly unit-less amplitude."""
     out = np.zeros(shape, np.float32)
@@ -86,12 +86,12 @@ def _octaves(noise, shape, footprint, finest: float, coarsest: float, gain: floa
 
 def fbm2(x, y, footprint, seed: int, finest: float = 0.01, coarsest: float = 2.0, gain: float = 0.8) -> np.ndarray:
     """Band-limited fractal noise, zero mean, roughly unit-less amplitude ~0.3, over octaves finest..coarsest (m)."""
-    return _octaves(lambda lam, k: value2(x, y, lam, seed + 101 * k), np.shape(x), footprint, finest, coarsest, gain)
+    return octaves(lambda lam, k: value2(x, y, lam, seed + 101 * k), np.shape(x), footprint, finest, coarsest, gain)
 
 
 def fbm3(x, y, z, footprint, seed: int, finest: float = 0.01, coarsest: float = 0.5, gain: float = 0.8) -> np.ndarray:
     """3-D variant of :func:`fbm2` (object surfaces)."""
-    return _octaves(lambda lam, k: value3(x, y, z, lam, seed + 131 * k), np.shape(x), footprint, finest, coarsest,
+    return octaves(lambda lam, k: value3(x, y, z, lam, seed + 131 * k), np.shape(x), footprint, finest, coarsest,
                     gain)
 
 

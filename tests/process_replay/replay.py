@@ -51,7 +51,7 @@ def steps():
 
     # UON runs its float graph here: onnxruntime's int8 kernels (the CPU default) give results that
     # depend on the CPU's instruction set (between two of our machines a probability moved by 28/255),
-    # so an int8 reference would pin the machine it was made on; the float graph moves by rounding only
+    # so an int8 reference would pin the machine it was made on; the float graph should move by rounding only
     return Pipeline(stereo=StereoStep(StereoConfig(processing_width=WIDTH, num_disparities=48)),
                     uon=UonStep(UonConfig(input_width=WIDTH, intra_op_threads=1, model_path=FLOAT_MODEL)),
                     fpht=functools.partial(fpht_step, cfg=FphtConfig()), fusion=FusionConfig())

@@ -81,6 +81,11 @@ class UonConfig(BaseModel):
         2.0, description="UON stixels whose box does not fit an upright plane clearly better than the road plane "
                          "on the image intensities (T <= this) are dropped (services/uon/verify.py; None = no "
                          "check). 2 chosen on data/tune2048 and data/valB2048 (models/MODEL_CARD.md)")
+    require_disparity: bool = Field(
+        True, description="UON stixels whose box holds no valid SGM disparity are dropped when a disparity came: "
+                          "they cannot be placed on the road (no distance) and p(D) says nothing of them. Six "
+                          "held-out sets: UON false positives 14 -> 8 (yellow hatched paint, sky), Fusion-Prob "
+                          "119 / 33 -> 119 / 27, every detection kept (models/MODEL_CARD.md)")
     verify_search_px: float = Field(2.0, gt=0.0, le=16.0, description="α search of the check around the road's "
                                                                       "disparity at the stixel's foot, ± px")
     verify_model_error_px: float = Field(0.1, ge=0.0, le=2.0, description="disparity-model error m of the check's "

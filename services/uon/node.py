@@ -55,9 +55,9 @@ class UonNode(Service):
         if any(getattr(new, f) != getattr(self.config, f) for f in _MODEL_FIELDS):
             model = load_model(new)  # ModelLoadError (a ValueError) names the file and why; the old model stays
             self.swaps += 1
-        failed = self.step.failed_check
+        failed, unplaced = self.step.failed_check, self.step.unplaced
         self.step = UonStep(new, model)
-        self.step.failed_check = failed
+        self.step.failed_check, self.step.unplaced = failed, unplaced
         self.join.deadline_s = new.disparity_wait_ms / 1e3
         self.join.max_pending = new.cache_frames
 
@@ -94,4 +94,5 @@ class UonNode(Service):
                 "model_swaps": getattr(self, "swaps", 0), "pace": self.config.pace,
                 "waiting_for_disparity": len(self.join) if hasattr(self, "join") else 0,
                 "without_disparity": getattr(self, "unpaired", 0),
-                "stixels_failed_check": step.failed_check if step else 0}
+                "stixels_failed_check": step.failed_check if step else 0,
+                "stixels_without_disparity": step.unplaced if step else 0}

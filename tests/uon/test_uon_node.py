@@ -54,6 +54,23 @@ def test_stixels_that_fail_the_geometric_check_are_dropped_and_counted(oracle_mo
     assert len(st) == 0 and n.status_extra()["stixels_failed_check"] == 2
 
 
+def test_stixels_without_any_valid_disparity_are_dropped_and_counted(oracle_model):
+    """SGM found nothing under the red block (disparity 0 there, the road around it valid): its two
+    stixels cannot be placed and are dropped; with require_disparity off they stay, at no distance."""
+    d = disparity_frame(1)
+    d.disparity[85:105, 60:84] = 0  # the block: input rows 90..99, columns 64..79 (the disparity is on the input grid)
+    n = make_node(oracle_model)
+    n.handle("camera.stereo", camera_frame(1))
+    n.handle("stereo.disparity", d)
+    (st,) = n.session.of("uon/stixels", m.StixelFrame)
+    assert len(st) == 0 and n.status_extra()["stixels_without_disparity"] == 2
+    n = make_node(oracle_model, require_disparity=False)
+    n.handle("camera.stereo", camera_frame(1))
+    n.handle("stereo.disparity", d)
+    (st,) = n.session.of("uon/stixels", m.StixelFrame)
+    assert len(st) == 2 and np.isinf(st.distance_m).all() and n.status_extra()["stixels_without_disparity"] == 0
+
+
 def test_heatmap_at_once_and_stixels_with_distance_when_disparity_comes(node):
     node.handle("camera.stereo", camera_frame(1))
     heat = node.session.of("uon/heatmap", m.HeatMap)

@@ -9,6 +9,8 @@ to the band that holds its foot row (``Bands.owner``); the other band's copy is 
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from proto.messages import CameraModel
@@ -17,7 +19,7 @@ from services.common.geometry import road_disparity
 from services.common.stixels import concat, scale_columns, select
 from services.fpht.chroma import chroma_pairs
 from services.fpht.config import FphtConfig
-from services.fpht.detector import Diagnostics, detect_grid, on_tall_surface
+from services.fpht.detector import Diagnostics, GridTrace, detect_grid, on_tall_surface
 from services.stereo.sgm import pair_to_grey, resize_to
 
 
@@ -30,8 +32,10 @@ def _shift_rows(cols: dict[str, np.ndarray], dv: int) -> dict[str, np.ndarray]:
 
 def detect_bands(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, camera: CameraModel,
                  far_disparity: np.ndarray, far_row0: int, input_camera: CameraModel,
-                 cfg: FphtConfig | None = None) -> tuple[dict[str, np.ndarray], dict[str, Diagnostics]]:
-    """FPHT stixels of one pair in input pixels, and the counts of each band.
+                 cfg: FphtConfig | None = None, trace: list[GridTrace] | None = None
+                 ) -> tuple[dict[str, np.ndarray], dict[str, Diagnostics]]:
+    """FPHT stixels of one pair in input pixels, and the counts of each band (``trace``: a list
+    both bands' :class:`~services.fpht.detector.GridTrace` are appended to, far first).
 
     Args:
         left, right: the input pair, (H, W[, 3]) uint8/uint16, seen by ``input_camera``.
@@ -77,7 +81,9 @@ def detect_bands(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, cam
         far_chroma = chroma_pairs(left[far_row0:v1], right[far_row0:v1], cfg.chroma_axes)
     far_cols, far_diag = detect_grid(gl[far_row0:v1].astype(np.float32), gr[far_row0:v1].astype(np.float32),
                                      far, far_camera, far_cfg, max_disparity=far_max, chroma=far_chroma,
-                                     where="far")
+                                     where="far", trace=trace)
+    if trace is not None:
+        trace[-1] = dataclasses.replace(trace[-1], v_offset=float(far_row0), scale=1.0)
     far_cols = _shift_rows(far_cols, far_row0)
     far_cols = select(far_cols, bands.owner(far_cols["v_bottom"]))
 
@@ -96,7 +102,9 @@ def detect_bands(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, cam
         near_chroma = chroma_pairs(*(resize_to(img, camera.width, camera.height)[n0:] for img in (left, right)),
                                    axes=cfg.chroma_axes)
     near_cols, near_diag = detect_grid(pl, pr, disparity[n0:], crop_camera(camera, n0, camera.height), near_cfg,
-                                       chroma=near_chroma, where="near")
+                                       chroma=near_chroma, where="near", trace=trace)
+    if trace is not None:
+        trace[-1] = dataclasses.replace(trace[-1], v_offset=n0 / s, scale=s)
     near_cols = scale_columns(_shift_rows(near_cols, n0), 1.0 / s)
     near_cols = select(near_cols, ~bands.owner(near_cols["v_bottom"]))
     if cfg.drop_tall_surfaces:

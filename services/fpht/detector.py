@@ -435,6 +435,22 @@ def stixels_from_points(points: np.ndarray, stats: PatchStats, grid: Grid, camer
 
 
 @dataclass
+class GridTrace:
+    """What one grid did with every patch (:func:`detect_grid` with ``trace``): for tracing where an
+    instance is lost (services.fpht.trace). Rows and columns are the grid's processing pixels;
+    input pixel = processing pixel / ``scale`` (+ ``v_offset`` for rows)."""
+
+    where: str
+    grid: Grid
+    tested: np.ndarray  # (Gi, Gj) bool: both hypotheses tested
+    candidates: np.ndarray  # (Gi, Gj) bool: obstacle points by the test alone (T over γ, the plane fits)
+    points: np.ndarray  # (Gi, Gj) bool: the points kept after visibility, edge strip and reverse test
+    columns: dict[str, np.ndarray]  # the grid's stixels (processing pixels, before the bands merge)
+    v_offset: float = 0.0  # input row of processing row 0
+    scale: float = 1.0  # processing pixels per input pixel
+
+
+@dataclass
 class Diagnostics:
     """Counts of one detection run (one grid, or both bands summed)."""
 
@@ -483,8 +499,11 @@ def on_tall_patches(tall: np.ndarray, grid: Grid, cfg: FphtConfig) -> np.ndarray
 def detect_grid(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, camera: CameraModel,
                 cfg: FphtConfig, max_disparity: float | None = None,
                 chroma: list[tuple[np.ndarray, np.ndarray]] | None = None,
-                where: Literal["far", "near", "grid"] = "grid") -> tuple[dict[str, np.ndarray], Diagnostics]:
+                where: Literal["far", "near", "grid"] = "grid",
+                trace: list[GridTrace] | None = None) -> tuple[dict[str, np.ndarray], Diagnostics]:
     """FPHT stixels and counts on one grid: float32 grey images, disparity and camera of one size.
+
+    ``trace``: a list this grid's :class:`GridTrace` is appended to (nothing is kept otherwise).
 
     ``chroma``: (left, right) chroma channel pairs of the same size, tested too (:func:`evaluate_patches`).
     ``where``: which grid this is, a band of services.fpht.bands or the one grid (``cfg.edge_strip_in``).
@@ -494,6 +513,10 @@ def detect_grid(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, came
     disparity says), and obstacle points beyond it are left to the band that sees them."""
     grid = patch_grid(disparity.shape, camera, cfg)
     if len(grid.v_s) == 0 or len(grid.u_s) == 0:
+        if trace is not None:
+            none = np.zeros(grid.shape, bool)
+            trace.append(GridTrace(where=where, grid=grid, tested=none, candidates=none, points=none,
+                                   columns=make_columns(0)))
         return make_columns(0), Diagnostics()
     sums = _valid_sums(disparity, grid, cfg.compiled)
     near_px = np.inf if max_disparity is None else float(max_disparity)
@@ -521,6 +544,7 @@ def detect_grid(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, came
     grid, stats, chroma_tested, channels = evaluate_patches(left, right, disparity, camera, cfg, sums,
                                                             skip | hidden | unmatched, chroma)
     points = obstacle_points(stats, cfg)
+    candidates = points.copy() if trace is not None else None
     nearer = np.zeros(grid.shape, bool)
     if max_disparity is not None:
         nearer = points & (stats.alpha_o > near_px)
@@ -572,6 +596,9 @@ def detect_grid(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, came
             t[pi, pj] = np.minimum(t[pi, pj], t_r)
             stats = replace(stats, t=t)
     cols = stixels_from_points(points, stats, grid, camera, cfg, disparity.shape, disparity)
+    if trace is not None:
+        trace.append(GridTrace(where=where, grid=grid, tested=stats.valid.copy(), candidates=candidates,
+                               points=points.copy(), columns=cols))
     diag = Diagnostics(patches=int(grid.shape[0] * grid.shape[1]), tested=int(stats.valid.sum()), on_tall=int(skip.sum()),
                        untestable=int(untestable.sum()), unmatched=int(unmatched.sum()), nearer=int(nearer.sum()),
                        points=int(points.sum()),

@@ -7,6 +7,7 @@ A disparity message with a far band (``far_disparity``) is tested in two bands
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 from proto import messages as m
@@ -14,7 +15,7 @@ from services.common.ego import on_ego
 from services.common.stixels import scale_columns, select
 from services.fpht.bands import detect_bands
 from services.fpht.config import FphtConfig
-from services.fpht.detector import Diagnostics, detect_grid, one_grid_chroma, prepare_images
+from services.fpht.detector import Diagnostics, GridTrace, detect_grid, one_grid_chroma, prepare_images
 
 
 def grey_only(frame: m.StereoFrame, disp: m.Disparity, cfg: FphtConfig) -> bool:
@@ -24,11 +25,13 @@ def grey_only(frame: m.StereoFrame, disp: m.Disparity, cfg: FphtConfig) -> bool:
     return wanted and not (frame.left.ndim == 3 and frame.right.ndim == 3)
 
 
-def fpht_columns(frame: m.StereoFrame, disp: m.Disparity, cfg: FphtConfig) -> tuple[dict, dict[str, Diagnostics]]:
-    """Stixel columns in input pixels and the detector's counts per band ("far", "near" or "all")."""
+def fpht_columns(frame: m.StereoFrame, disp: m.Disparity, cfg: FphtConfig,
+                 trace: list[GridTrace] | None = None) -> tuple[dict, dict[str, Diagnostics]]:
+    """Stixel columns in input pixels and the detector's counts per band ("far", "near" or "all");
+    ``trace`` collects each grid's :class:`~services.fpht.detector.GridTrace` (services.fpht.trace)."""
     if disp.far_disparity is not None:
         cols, diag = detect_bands(frame.left, frame.right, disp.disparity, disp.camera, disp.far_disparity,
-                                  disp.far_row0, frame.camera, cfg)
+                                  disp.far_row0, frame.camera, cfg, trace)
         diag["far"].grey_input = int(grey_only(frame, disp, cfg))
         return cols, diag
     d = disp.disparity.astype("float32")
@@ -36,7 +39,9 @@ def fpht_columns(frame: m.StereoFrame, disp: m.Disparity, cfg: FphtConfig) -> tu
         raise ValueError(f"disparity {d.shape} does not match its camera {(disp.camera.height, disp.camera.width)}")
     grey = grey_only(frame, disp, cfg)
     cols, diag = detect_grid(*prepare_images(frame.left, frame.right, d.shape), d, disp.camera, cfg,
-                             chroma=one_grid_chroma(frame.left, frame.right, d.shape, cfg))
+                             chroma=one_grid_chroma(frame.left, frame.right, d.shape, cfg), trace=trace)
+    if trace is not None:
+        trace[-1] = dataclasses.replace(trace[-1], scale=disp.camera.width / frame.camera.width)
     diag.grey_input = int(grey)
     return scale_columns(cols, frame.camera.width / disp.camera.width), {"all": diag}
 

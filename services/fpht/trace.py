@@ -16,7 +16,8 @@ grid of the band that owns its foot row:
   tall-surface test, or the other band owning it);
 * ``stixel under half on it``: an output stixel overlaps it, none a true positive.
 
-Counts per stage and every miss (frame, instance, distance, height, stage) are printed as JSON.
+Counts per stage, FPHT's false positives and every miss (frame, instance, distance, height, stage)
+are printed as JSON.
 """
 
 from __future__ import annotations
@@ -91,11 +92,12 @@ def trace_frames(frames, cfg) -> dict:
     from services.eval.runner import gt_objects
     from services.fpht.step import fpht_columns
 
-    misses, found, total = [], 0, 0
+    misses, found, total, fps = [], 0, 0, 0
     for stereo, disp, f in frames:
         trace: list = []
         cols, _ = fpht_columns(stereo, disp, cfg, trace)
         match = FrameTruth(f.labels, f.instances, ignore_band_px(f.camera.fx)).match(cols)
+        fps += match.n_fp
         two_bands = len(trace) == 2
         bands = band_layout(f.camera, cfg.split_m, near_scale=disp.camera.width / f.camera.width) if two_bands else None
         boxes = {o.instance_id: o.bbox for o in f.instances_gt()}
@@ -110,7 +112,7 @@ def trace_frames(frames, cfg) -> dict:
                            "distance_m": round(float(o.distance_m), 1), "height_px": int(o.height_px),
                            "band": grid_trace.where, "stage": loss_stage(grid_trace, box, cols)})
     counts = collections.Counter(m["stage"] for m in misses)
-    return {"instances": total, "detected": found, "missed": len(misses),
+    return {"instances": total, "detected": found, "false_positives": fps, "missed": len(misses),
             "stages": {st: counts.get(st, 0) for st in STAGES}, "misses": misses}
 
 

@@ -21,7 +21,7 @@ def traced(name, **cfg):
 
 def test_a_found_box_is_no_miss_and_an_unreachable_gamma_loses_it_at_the_test():
     found = traced("box5", gamma=16.0, gamma_far=16.0)
-    assert (found["instances"], found["detected"], found["misses"]) == (1, 1, [])
+    assert (found["instances"], found["detected"], found["false_positives"], found["misses"]) == (1, 1, 0, [])
     lost = traced("box5", gamma=1e4, gamma_far=1e4)
     (miss,) = lost["misses"]
     assert miss["stage"] == "T below gamma" and miss["band"] == "far"

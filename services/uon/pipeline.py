@@ -19,7 +19,7 @@ import numpy as np
 from proto.messages import CameraModel
 from services.common.ego import mask_on_grid
 from services.common.bands import band_layout
-from services.common.stixels import scale_columns
+from services.common.stixels import scale_columns, select
 from services.uon.config import UonConfig
 from services.uon.data import to_rgb8
 from services.uon.inference import UonModel, probs_at
@@ -167,6 +167,15 @@ def check_stixels(cols: dict, left: np.ndarray, right: np.ndarray, camera: Camer
     """UON stixels (input pixels) that pass the geometric check of ``cfg``, and how many failed it."""
     return verified(cols, left, right, camera, min_t=cfg.verify_min_t, search_px=cfg.verify_search_px,
                     model_error_px=cfg.verify_model_error_px)
+
+
+def placed_stixels(cols: dict, cfg: UonConfig) -> tuple[dict, int]:
+    """UON stixels (with a disparity) that have a distance, and how many had none: with
+    ``cfg.require_disparity`` a stixel whose box holds no valid SGM pixel cannot be placed on the road."""
+    if not cfg.require_disparity:
+        return cols, 0
+    placed = np.asarray(cols["disparity"]) > 0
+    return select(cols, placed), int((~placed).sum())
 
 
 def grid_stixel_width(cfg: UonConfig, grid_width: int) -> int:

@@ -15,10 +15,10 @@ import time
 import numpy as np
 
 from proto import messages as m
-from services.common.stixels import select
 from services.uon.config import UonConfig, resolve_model_path
 from services.uon.inference import UonModel, load_checked, quantise
-from services.uon.pipeline import check_stixels, grid_stixel_width, heatmap_probs, stixels_from_probs
+from services.uon.pipeline import (check_stixels, grid_stixel_width, heatmap_probs, placed_stixels,
+                                   stixels_from_probs)
 
 
 @dataclasses.dataclass
@@ -62,10 +62,9 @@ class UonStep:
         cols, _ = stixels_from_probs(heat.probs, camera, self.cfg, d, heat.frame.ego_mask)
         cols, dropped = check_stixels(cols, heat.frame.left, heat.frame.right, camera, self.cfg)
         self.failed_check += dropped
-        if d is not None and self.cfg.require_disparity:
-            placed = np.asarray(cols["disparity"]) > 0
-            self.unplaced += int((~placed).sum())
-            cols = select(cols, placed)
+        if d is not None:
+            cols, unplaced = placed_stixels(cols, self.cfg)
+            self.unplaced += unplaced
         sx = camera.width / heat.probs.shape[2]
         missing = [] if disp is not None else ["stereo.disparity"]
         ms = heat.message.compute_ms + (time.perf_counter() - t0) * 1e3

@@ -89,7 +89,6 @@ def trace_frames(frames, cfg) -> dict:
     """Counts per stage and the misses over ``frames`` (iterable of (StereoFrame, Disparity, LafFrame))."""
     from services.common.bands import band_layout
     from services.eval.metric import FrameTruth, ignore_band_px
-    from services.eval.runner import gt_objects
     from services.fpht.step import fpht_columns
 
     misses, found, total, fps = [], 0, 0, 0
@@ -100,13 +99,12 @@ def trace_frames(frames, cfg) -> dict:
         fps += match.n_fp
         two_bands = len(trace) == 2
         bands = band_layout(f.camera, cfg.split_m, near_scale=disp.camera.width / f.camera.width) if two_bands else None
-        boxes = {o.instance_id: o.bbox for o in f.instances_gt()}
-        for o in gt_objects(f):
+        for o in f.instances_gt():
             total += 1
             if o.instance_id in match.detected:
                 found += 1
                 continue
-            box = boxes[o.instance_id]
+            box = o.bbox
             grid_trace = trace[0 if bool(bands.owner(box[3])) else 1] if two_bands else trace[0]
             misses.append({"frame": f.ref.stem, "instance_id": int(o.instance_id),
                            "distance_m": round(float(o.distance_m), 1), "height_px": int(o.height_px),

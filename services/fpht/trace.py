@@ -115,13 +115,9 @@ def trace_frames(frames, cfg) -> dict:
 
 
 def main(argv=None) -> int:
-    from tqdm import tqdm
-
-    from services.camera.laf import LafDataset
-    from services.camera.sources import stereo_message
     from services.fpht.config import FphtConfig
+    from services.fpht.tune import stereo_frames
     from services.stereo.config import StereoConfig
-    from services.stereo.step import StereoStep
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", required=True)
@@ -134,17 +130,8 @@ def main(argv=None) -> int:
         print("refusing to trace the test split: held-out frames only", file=sys.stderr)
         return 2
     over = {k: json.loads(v) for k, _, v in (s.partition("=") for s in args.set)}
-    cfg = FphtConfig(**over)
-    step = StereoStep(StereoConfig())
-    ds = LafDataset(args.data, args.split)
-
-    def frames():
-        for i, ref in enumerate(tqdm(ds.frames()[: args.limit], desc="trace", unit="frame", file=sys.stderr)):
-            f = ds.load(ref)
-            sf = stereo_message(f, i, 0)  # as the camera publishes it
-            yield sf, step(sf), f
-
-    doc = {"data": args.data, "split": args.split, "overrides": over, **trace_frames(frames(), cfg)}
+    frames = stereo_frames(args.data, args.split, args.limit, StereoConfig(), progress=True)
+    doc = {"data": args.data, "split": args.split, "overrides": over, **trace_frames(frames, FphtConfig(**over))}
     text = json.dumps(doc, indent=1)
     if args.out:
         with open(args.out, "w") as fh:

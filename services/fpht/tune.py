@@ -66,12 +66,27 @@ def _misses(truth, cols, match, objs) -> list[dict]:
     return rows
 
 
-def main(argv=None) -> int:
+def stereo_frames(data: str, split: str, limit: int, stereo_cfg, progress: bool = False):
+    """(StereoFrame, Disparity, LafFrame) of the first ``limit`` frames of a folder: the camera
+    message as the camera publishes it and the stereo step's disparity, once per frame."""
+    from tqdm import tqdm
+
     from services.camera.laf import LafDataset
     from services.camera.sources import stereo_message
+    from services.stereo.step import StereoStep
+
+    step = StereoStep(stereo_cfg)
+    ds = LafDataset(data, split)
+    refs = ds.frames()[:limit]
+    for i, ref in enumerate(tqdm(refs, desc=split, unit="frame", file=sys.stderr, disable=not progress)):
+        f = ds.load(ref)
+        sf = stereo_message(f, i, 0)
+        yield sf, step(sf), f
+
+
+def main(argv=None) -> int:
     from services.fpht.config import FphtConfig
     from services.stereo.config import StereoConfig
-    from services.stereo.step import StereoStep
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", required=True)
@@ -88,13 +103,7 @@ def main(argv=None) -> int:
         return 2
     over = {k: json.loads(v) for k, _, v in (s.partition("=") for s in args.set)}
     sover = {k: json.loads(v) for k, _, v in (s.partition("=") for s in args.stereo)}
-    step = StereoStep(StereoConfig(**sover))
-    ds = LafDataset(args.data, args.split)
-    frames = []
-    for i, ref in enumerate(ds.frames()[: args.limit]):
-        f = ds.load(ref)
-        sf = stereo_message(f, i, 0)  # as the camera publishes it
-        frames.append((sf, step(sf), f))
+    frames = list(stereo_frames(args.data, args.split, args.limit, StereoConfig(**sover)))
     gammas = [float(g) for g in args.gammas.split(",")]
     results = judge(frames, [FphtConfig(**{**over, "gamma": g}) for g in gammas])
     rows = [{"gamma": g, "detection_rate": r["detection_rate"], "fp_per_frame": r["fp_per_frame"],

@@ -192,15 +192,38 @@ def without_ego(probs: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return out
 
 
+@dataclasses.dataclass
+class UonStixels:
+    """UON stixels of one heat map (input pixels) and what the rules after the heat map dropped."""
+    columns: dict[str, np.ndarray]
+    camera: CameraModel  # the rig at processing size
+    failed_check: int  # dropped by the geometric check
+    unplaced: int  # dropped for want of any valid disparity in the box (require_disparity)
+
+
+def uon_stixels_of(probs: np.ndarray, camera: CameraModel, cfg: UonConfig, left: np.ndarray,
+                   right: np.ndarray | None = None, disparity: np.ndarray | None = None,
+                   ego_cells: np.ndarray | None = None) -> UonStixels:
+    """Every rule from heat map to published UON stixels, in the order the uon service applies them:
+    stixels of the heat map, the geometric check (with the right image), then, with a disparity,
+    only stixels that can be placed on the road. The service and the evaluations share this path."""
+    cols, cam_p = stixels_from_probs(probs, camera, cfg, disparity, ego_cells)
+    failed = unplaced = 0
+    if right is not None:
+        cols, failed = check_stixels(cols, left, right, camera, cfg)
+    if disparity is not None:
+        cols, unplaced = placed_stixels(cols, cfg)
+    return UonStixels(cols, cam_p, failed, unplaced)
+
+
 def run_uon(model: UonModel, left: np.ndarray, camera: CameraModel, cfg: UonConfig,
             disparity: np.ndarray | None = None, right: np.ndarray | None = None) -> UonResult:
-    """Heat map and stixels of one left image (the whole UON channel, in-process); with the right
-    image the stixels are checked geometrically as the uon service checks them."""
+    """Heat map and stixels of one left image (the whole UON channel, in-process, by the service's
+    rules: :func:`uon_stixels_of`)."""
     t0 = time.perf_counter()
     probs = heatmap_probs(model, left, camera, cfg)
     t1 = time.perf_counter()
-    cols, cam_p = stixels_from_probs(probs, camera, cfg, disparity)
-    if right is not None:
-        cols, _ = check_stixels(cols, left, right, camera, cfg)
+    st = uon_stixels_of(probs, camera, cfg, left, right, disparity)
+    cols, cam_p = st.columns, st.camera
     t2 = time.perf_counter()
     return UonResult(probs, cols, cam_p, (t1 - t0) * 1e3, (t2 - t1) * 1e3)

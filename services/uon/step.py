@@ -17,8 +17,7 @@ import numpy as np
 from proto import messages as m
 from services.uon.config import UonConfig, resolve_model_path
 from services.uon.inference import UonModel, load_checked, quantise
-from services.uon.pipeline import (check_stixels, grid_stixel_width, heatmap_probs, placed_stixels,
-                                   stixels_from_probs)
+from services.uon.pipeline import grid_stixel_width, heatmap_probs, uon_stixels_of
 
 
 @dataclasses.dataclass
@@ -59,12 +58,11 @@ class UonStep:
         t0 = time.perf_counter()
         d = None if disp is None else np.asarray(disp.disparity, dtype=np.float32)
         camera = heat.frame.camera
-        cols, _ = stixels_from_probs(heat.probs, camera, self.cfg, d, heat.frame.ego_mask)
-        cols, dropped = check_stixels(cols, heat.frame.left, heat.frame.right, camera, self.cfg)
-        self.failed_check += dropped
-        if d is not None:
-            cols, unplaced = placed_stixels(cols, self.cfg)
-            self.unplaced += unplaced
+        st = uon_stixels_of(heat.probs, camera, self.cfg, heat.frame.left, heat.frame.right, d,
+                            heat.frame.ego_mask)
+        self.failed_check += st.failed_check
+        self.unplaced += st.unplaced
+        cols = st.columns
         sx = camera.width / heat.probs.shape[2]
         missing = [] if disp is not None else ["stereo.disparity"]
         ms = heat.message.compute_ms + (time.perf_counter() - t0) * 1e3

@@ -9,6 +9,7 @@ from services.uon.node import UonNode
 from tests.common.recording import RecordingSession
 from tests.uon.block_scene import CAM, H, W, scene
 
+
 def camera_frame(fid, img=None):
     img = scene() if img is None else img
     return m.StereoFrame(header=m.Header("t", fid, 1), camera=CAM, left=img, right=img)
@@ -69,6 +70,22 @@ def test_stixels_without_any_valid_disparity_are_dropped_and_counted(oracle_mode
     n.handle("stereo.disparity", d)
     (st,) = n.session.of("uon/stixels", m.StixelFrame)
     assert len(st) == 2 and np.isinf(st.distance_m).all() and n.status_extra()["stixels_without_disparity"] == 0
+
+
+def test_the_evaluations_in_process_path_drops_the_same_unplaced_stixels(oracle_model):
+    """``run_uon`` (``services.uon.evaluate``, the quantisation check) applies the node's rules: the
+    block whose box SGM left blank gives no stixel there either, and both of its stixels without the rule."""
+    from services.uon.inference import load_checked
+    from services.uon.pipeline import run_uon
+
+    d = disparity_frame(1).disparity.astype(np.float32)
+    d[85:105, 60:84] = 0
+    cfg = make_node(oracle_model).config
+    model = load_checked(str(oracle_model), cfg.providers, (1, 1), cfg.input_width)
+    img = scene()
+    assert len(run_uon(model, img, CAM, cfg, d, img).columns["u"]) == 0
+    off = cfg.model_copy(update={"require_disparity": False})
+    assert len(run_uon(model, img, CAM, off, d, img).columns["u"]) == 2
 
 
 def test_heatmap_at_once_and_stixels_with_distance_when_disparity_comes(node):

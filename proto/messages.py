@@ -188,7 +188,7 @@ class HeatMap:
     compute_ms: float = 0.0
 
 
-STIXEL_INT_FIELDS = ("u", "width", "v_top", "v_bottom", "n_points", "channels")
+STIXEL_INT_FIELDS = ("u", "width", "v_top", "v_bottom", "n_points", "channels", "tentative")
 STIXEL_FLOAT_FIELDS = ("disparity", "distance_m", "height_m", "confidence", "llr", "p_uon", "p_fpht", "p_disp")
 
 
@@ -213,6 +213,10 @@ class StixelFrame:
     p_fpht: np.ndarray = array(("float32",), (1,))
     p_disp: np.ndarray = array(("float32",), (1,))
     channels: np.ndarray = array(("int32",), (1,))  # CHANNEL_* bits
+    # 1: an FPHT stixel below FPHT's own rules (weaker evidence), which only the fusion may report
+    # where UON sees an obstacle too (FusionConfig.tentative_min_p_obstacle); 0 everywhere else
+    # (absent in recordings made before it: read as all 0)
+    tentative: np.ndarray | None = array(("int32",), (1,), default=None)
     method: str = ""
     degraded: bool = False
     missing: list[str] = dataclasses.field(default_factory=list)
@@ -220,6 +224,8 @@ class StixelFrame:
 
     def check(self) -> None:
         n = len(self.u)
+        if self.tentative is None:
+            self.tentative = np.zeros(n, np.int32)
         for name in STIXEL_INT_FIELDS + STIXEL_FLOAT_FIELDS:
             if len(getattr(self, name)) != n:
                 raise ProtoError("shape", f"stixels.{name} has {len(getattr(self, name))} entries, stixels.u has {n}")

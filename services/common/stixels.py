@@ -47,6 +47,16 @@ def select(cols: dict[str, np.ndarray], mask) -> dict[str, np.ndarray]:
     return {k: v[mask] for k, v in cols.items()}
 
 
+def firm(cols: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The stixels a channel stands by (``tentative`` 0): FPHT's own output, what AND and OR use."""
+    return select(cols, cols["tentative"] == 0)
+
+
+def tentative(cols: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """FPHT's tentative stixels (``tentative`` 1): reported only by the fusion, with UON's support."""
+    return select(cols, cols["tentative"] != 0)
+
+
 def concat(*parts: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     if not parts:
         return make_columns(0)

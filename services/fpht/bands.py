@@ -70,7 +70,10 @@ def detect_bands(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, cam
         # the sums of T grow with the patches per pixel: keep the evidence a rule asks for the same
         density = cfg.stride_u_px / cfg.far_stride_u_px
         far_update.update(stride_u_px=cfg.far_stride_u_px, min_cluster_t_sum=cfg.min_cluster_t_sum * density,
-                          min_stixel_t_sum=cfg.min_stixel_t_sum * density)
+                          min_stixel_t_sum=cfg.min_stixel_t_sum * density,
+                          tentative_min_stixel_t_sum=cfg.tentative_min_stixel_t_sum * density)
+        if cfg.tentative_min_cluster_t_sum is not None:
+            far_update["tentative_min_cluster_t_sum"] = cfg.tentative_min_cluster_t_sum * density
     far_cfg = band_cfg.model_copy(update=far_update)
     far_camera = crop_camera(input_camera, far_row0, v1)
     # the far band's SGM range ends near the road's disparity at its last row: nearer surfaces
@@ -109,7 +112,9 @@ def detect_bands(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, cam
     near_cols = select(near_cols, ~bands.owner(near_cols["v_bottom"]))
     if cfg.drop_tall_surfaces:
         far_cols, near_cols = (_drop_tall(c, disparity, camera, s, cfg) for c in (far_cols, near_cols))
-    far_diag.stixels, near_diag.stixels = len(far_cols["u"]), len(near_cols["u"])
+    for diag, cols in ((far_diag, far_cols), (near_diag, near_cols)):  # what each band's output holds
+        diag.tentative = int(cols["tentative"].sum())
+        diag.stixels = len(cols["u"]) - diag.tentative
     return concat(far_cols, near_cols), {"far": far_diag, "near": near_diag}
 
 

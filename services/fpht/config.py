@@ -226,6 +226,23 @@ class FphtConfig(BaseModel):
         3, ge=1, le=1000, description="min_cluster_points in the near band (None: min_cluster_points); 3 alone: "
                                       "0.375, 0.333, 0.375 and 0.688 FP per frame on those sets, the same detection")
     min_disparity_px: float = Field(1.0, ge=0, le=512, description="obstacle points nearer the horizon are ignored")
+    # --- the tentative tier (the fusion's, services/fusion/frame.py) -------------------------------
+    tentative_min_cluster_t_sum: float | None = Field(
+        15.0, ge=0, le=1e7,
+        description="in the far band FPHT also publishes, marked tentative, the stixels of weaker clusters where "
+                    "no firm stixel lies: points from tentative_gamma_far on the same tested patches, clusters "
+                    "whose T adds up to this, stixels to tentative_min_stixel_t_sum (both scaled like the firm "
+                    "sums). FPHT's own output (its figures, AND, OR) is the firm stixels; the fusion reports a "
+                    "tentative one only where UON sees an obstacle too (FusionConfig.tentative_min_p_obstacle). "
+                    "None: no tentative tier. On six held-out sets Fusion-Prob 119 -> 126 of 185 at 27 -> 36 false "
+                    "positives; 10: 126 at 43; the same tier in the near band too: no instance more "
+                    "(services/fpht/MODEL.md §15)")
+    tentative_min_stixel_t_sum: float = Field(5.0, ge=0, le=1e7,
+                                              description="each tentative stixel's own points' T must add up to this")
+    tentative_gamma_far: float | None = Field(
+        2.0, ge=-1000.0, le=10000.0,
+        description="γ of a tentative far-band point (None: gamma_far); the patches tested and refined are the "
+                    "firm test's, only the points differ. 1: one instance fewer at three false positives more")
     reverse_test: bool = Field(
         True,
         description="test every kept obstacle point the other way round as well (its right patch explained in the left "
@@ -252,6 +269,16 @@ class FphtConfig(BaseModel):
                     "data/tune2048b 0.188 -> 0.125, data/valB2048 and data/valB2048b unchanged), but on the style-A "
                     "test split one instance fewer (FPHT 72.7 -> 70.9 %), so off: no detection figure may get worse "
                     "(services/fpht/MODEL.md §12)")
+
+    def tentative_config(self, where: Literal["far", "near", "grid"]) -> "FphtConfig | None":
+        """The rules of the tentative tier on grid ``where`` (its γ and T sums in place of the firm
+        ones; this config being the band's), or None: the tier is the far band's only."""
+        if self.tentative_min_cluster_t_sum is None or where != "far":
+            return None
+        return self.model_copy(update={
+            "gamma": self.gamma if self.tentative_gamma_far is None else self.tentative_gamma_far,
+            "min_cluster_t_sum": self.tentative_min_cluster_t_sum,
+            "min_stixel_t_sum": self.tentative_min_stixel_t_sum, "tentative_min_cluster_t_sum": None})
 
     def edge_strip_in(self, where: Literal["far", "near", "grid"]) -> bool:
         """Whether ``edge_strip`` tests (some of) the points of the far band, the near band or the one grid."""

@@ -17,7 +17,7 @@ import numpy as np
 from proto.messages import CHANNEL_FPHT, CameraModel
 from services.common.bands import TALL_TEST_SPAN
 from services.common.geometry import depth_m, horizon_row, metric_height_m, road_disparity, road_slant
-from services.common.stixels import make_columns
+from services.common.stixels import concat, count, make_columns, overlap_fraction, select
 from services.fpht import kernels
 from services.fpht.chroma import add_channel, chroma_pairs
 from services.fpht.clusters import label_clusters
@@ -466,6 +466,7 @@ class Diagnostics:
     grey_input: int = 0  # band runs that wanted chroma but got a grey image (the camera's right_grey)
     inconsistent: int = 0  # obstacle points left out by the reverse test (services.fpht.reverse)
     beside_edge: int = 0  # obstacle points left out: road beside an obstacle's left edge (services.fpht.evidence)
+    tentative: int = 0  # tentative stixels (FphtConfig.tentative_min_cluster_t_sum), beside the firm ones
 
     def __add__(self, other: "Diagnostics") -> "Diagnostics":
         return Diagnostics(*(getattr(self, f.name) + getattr(other, f.name) for f in fields(self)))
@@ -545,57 +546,12 @@ def detect_grid(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, came
                                                             skip | hidden | unmatched, chroma)
     points = obstacle_points(stats, cfg)
     candidates = points.copy() if trace is not None else None
-    nearer = np.zeros(grid.shape, bool)
-    if max_disparity is not None:
-        nearer = points & (stats.alpha_o > near_px)
-        points &= ~nearer
-    untestable = hidden.copy()
-    if cfg.visibility and cfg.nearer_occluders and points.any():
-        # any surface nearer than a point's own obstacle plane occludes it (visibility.hidden_behind_nearer)
-        pi, pj = np.nonzero(points)
-        alpha = stats.alpha_o[pi, pj].astype(np.float32)
-        if cfg.compiled:
-            behind = kernels.hidden_behind_nearer(
-                np.ascontiguousarray(disparity, np.float32), road_d.astype(np.float32),
-                grid.v_s.astype(np.int64), grid.u_s.astype(np.int64), grid.size, cfg.visibility_tol_px,
-                pi.astype(np.int64), pj.astype(np.int64), alpha, cfg.nearer_margin_px, cfg.nearer_margin_rel)
-        else:
-            behind = hidden_behind_nearer(disparity, road_d, grid, pi, pj, alpha, cfg.visibility_tol_px,
-                                          cfg.nearer_margin_px, cfg.nearer_margin_rel)
-        hid = behind > cfg.max_hidden_share
-        untestable[pi[hid], pj[hid]] = True
-        points[pi[hid], pj[hid]] = False
-    beside_edge = np.zeros(grid.shape, bool)
-    if cfg.edge_strip_in(where) and channels and points.any():
-        # road beside an obstacle's left edge passes on the edge's columns (services.fpht.evidence)
-        pi, pj = np.nonzero(points)
-        if cfg.edge_strip == "near":  # where the road is nearer than split_m (the near band's range)
-            near = grid.v_c[pi] >= road_row(cfg.split_m, camera)
-            pi, pj = pi[near], pj[near]
-        col = evidence_column(channels[0], grid.v_s[pi], grid.u_s[pj], grid.size, stats.alpha_o[pi, pj],
-                              stats.alpha_f[pi, pj], camera)
-        right_of_cell = col > grid.u_c[pj] + cfg.stride_u_px / 2.0
-        beside_edge[pi[right_of_cell], pj[right_of_cell]] = True
-        points &= ~beside_edge
-    inconsistent = np.zeros(grid.shape, bool)
-    kept = _kept_points(points, stats, cfg) if cfg.reverse_test and points.any() else None
-    if kept is not None:
-        # only the points of clusters the cluster rules keep: losing points never lets a cluster
-        # pass that failed (its sums only shrink), so testing the others would change nothing
-        pi, pj = kept[0], kept[1]
-        # on the forward test's own blurred images and noise σ of every channel
-        t_r = reverse_statistic(channels, grid.v_s[pi], grid.u_s[pj], grid.size, stats.alpha_o[pi, pj], camera,
-                                model_sigma_px=cfg.model_sigma_px, min_texture_snr=cfg.min_texture_snr,
-                                compiled=cfg.compiled)
-        bad = ~(t_r > cfg.gamma)  # the forward test's threshold (obstacle_points)
-        inconsistent[pi[bad], pj[bad]] = True
-        points &= ~inconsistent
-        if cfg.reverse_evidence:
-            # a point's evidence is what both directions agree on: the smaller of T and T_r
-            t = stats.t.copy()
-            t[pi, pj] = np.minimum(t[pi, pj], t_r)
-            stats = replace(stats, t=t)
-    cols = stixels_from_points(points, stats, grid, camera, cfg, disparity.shape, disparity)
+    screen = _Screen(grid, disparity, road_d, camera, where, channels, max_disparity)
+    firm = screen(points, stats, cfg)
+    points, nearer, beside_edge, inconsistent = firm.points, firm.nearer, firm.beside_edge, firm.inconsistent
+    untestable = hidden | firm.hidden
+    cols = stixels_from_points(points, firm.stats, grid, camera, cfg, disparity.shape, disparity)
+    tentative = _tentative_stixels(stats, cols, screen, cfg, disparity)
     if trace is not None:
         trace.append(GridTrace(where=where, grid=grid, tested=stats.valid.copy(), candidates=candidates,
                                points=points.copy(), columns=cols))
@@ -603,8 +559,108 @@ def detect_grid(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, came
                        untestable=int(untestable.sum()), unmatched=int(unmatched.sum()), nearer=int(nearer.sum()),
                        points=int(points.sum()),
                        stixels=len(cols["u"]), chroma_tested=chroma_tested, inconsistent=int(inconsistent.sum()),
-                       beside_edge=int(beside_edge.sum()))
-    return cols, diag
+                       beside_edge=int(beside_edge.sum()), tentative=count(tentative))
+    return concat(cols, tentative), diag
+
+
+@dataclass
+class _Screened:
+    """Obstacle points after the rules that follow the test, and what each rule left out."""
+
+    points: np.ndarray
+    stats: PatchStats  # the statistics the sums use (T, or min(T, T_r) with reverse_evidence)
+    nearer: np.ndarray
+    hidden: np.ndarray
+    beside_edge: np.ndarray
+    inconsistent: np.ndarray
+
+
+@dataclass
+class _Screen:
+    """The rules between the test and the clusters on one grid: points nearer than the band, hidden
+    behind a nearer surface, on road beside an obstacle's left edge, failing the reverse test.
+    Called once for the firm points and once for the tentative tier's."""
+
+    grid: Grid
+    disparity: np.ndarray
+    road_d: np.ndarray
+    camera: CameraModel
+    where: str
+    channels: list
+    max_disparity: float | None
+
+    def __call__(self, points: np.ndarray, stats: PatchStats, cfg: FphtConfig) -> _Screened:
+        grid, disparity, road_d, camera, channels = self.grid, self.disparity, self.road_d, self.camera, self.channels
+        where, max_disparity = self.where, self.max_disparity
+        points = points.copy()
+        near_px = np.inf if max_disparity is None else float(max_disparity)
+        nearer = np.zeros(grid.shape, bool)
+        if max_disparity is not None:
+            nearer = points & (stats.alpha_o > near_px)
+            points &= ~nearer
+        untestable = np.zeros(grid.shape, bool)
+        if cfg.visibility and cfg.nearer_occluders and points.any():
+            # any surface nearer than a point's own obstacle plane occludes it (visibility.hidden_behind_nearer)
+            pi, pj = np.nonzero(points)
+            alpha = stats.alpha_o[pi, pj].astype(np.float32)
+            if cfg.compiled:
+                behind = kernels.hidden_behind_nearer(
+                    np.ascontiguousarray(disparity, np.float32), road_d.astype(np.float32),
+                    grid.v_s.astype(np.int64), grid.u_s.astype(np.int64), grid.size, cfg.visibility_tol_px,
+                    pi.astype(np.int64), pj.astype(np.int64), alpha, cfg.nearer_margin_px, cfg.nearer_margin_rel)
+            else:
+                behind = hidden_behind_nearer(disparity, road_d, grid, pi, pj, alpha, cfg.visibility_tol_px,
+                                              cfg.nearer_margin_px, cfg.nearer_margin_rel)
+            hid = behind > cfg.max_hidden_share
+            untestable[pi[hid], pj[hid]] = True
+            points[pi[hid], pj[hid]] = False
+        beside_edge = np.zeros(grid.shape, bool)
+        if cfg.edge_strip_in(where) and channels and points.any():
+            # road beside an obstacle's left edge passes on the edge's columns (services.fpht.evidence)
+            pi, pj = np.nonzero(points)
+            if cfg.edge_strip == "near":  # where the road is nearer than split_m (the near band's range)
+                near = grid.v_c[pi] >= road_row(cfg.split_m, camera)
+                pi, pj = pi[near], pj[near]
+            col = evidence_column(channels[0], grid.v_s[pi], grid.u_s[pj], grid.size, stats.alpha_o[pi, pj],
+                                  stats.alpha_f[pi, pj], camera)
+            right_of_cell = col > grid.u_c[pj] + cfg.stride_u_px / 2.0
+            beside_edge[pi[right_of_cell], pj[right_of_cell]] = True
+            points &= ~beside_edge
+        inconsistent = np.zeros(grid.shape, bool)
+        kept = _kept_points(points, stats, cfg) if cfg.reverse_test and points.any() else None
+        if kept is not None:
+            # only the points of clusters the cluster rules keep: losing points never lets a cluster
+            # pass that failed (its sums only shrink), so testing the others would change nothing
+            pi, pj = kept[0], kept[1]
+            # on the forward test's own blurred images and noise σ of every channel
+            t_r = reverse_statistic(channels, grid.v_s[pi], grid.u_s[pj], grid.size, stats.alpha_o[pi, pj], camera,
+                                    model_sigma_px=cfg.model_sigma_px, min_texture_snr=cfg.min_texture_snr,
+                                    compiled=cfg.compiled)
+            bad = ~(t_r > cfg.gamma)  # the forward test's threshold (obstacle_points)
+            inconsistent[pi[bad], pj[bad]] = True
+            points &= ~inconsistent
+            if cfg.reverse_evidence:
+                # a point's evidence is what both directions agree on: the smaller of T and T_r
+                t = stats.t.copy()
+                t[pi, pj] = np.minimum(t[pi, pj], t_r)
+                stats = replace(stats, t=t)
+        return _Screened(points, stats, nearer, untestable, beside_edge, inconsistent)
+
+
+def _tentative_stixels(stats: PatchStats, firm: dict[str, np.ndarray], screen: _Screen, cfg: FphtConfig,
+                       disparity: np.ndarray) -> dict[str, np.ndarray]:
+    """The tentative tier's stixels (``tentative`` 1) where no firm stixel lies: points of the same
+    tested patches at the tier's γ, screened by the same rules, clustered by the tier's T sums
+    (:meth:`FphtConfig.tentative_config`). Empty without a tier (and outside the far band)."""
+    tcfg = cfg.tentative_config(screen.where)
+    if tcfg is None:
+        return make_columns(0)
+    weak = screen(obstacle_points(stats, tcfg), stats, tcfg)
+    cols = stixels_from_points(weak.points, weak.stats, screen.grid, screen.camera, tcfg, disparity.shape, disparity)
+    if count(cols) and count(firm):
+        cols = select(cols, ~(overlap_fraction(cols, firm) > 0).any(axis=1))
+    cols["tentative"][:] = 1
+    return cols
 
 
 def detect(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, camera: CameraModel,

@@ -88,6 +88,7 @@ def loss_stage(trace, box: tuple[int, int, int, int], output: dict[str, np.ndarr
 def trace_frames(frames, cfg) -> dict:
     """Counts per stage and the misses over ``frames`` (iterable of (StereoFrame, Disparity, LafFrame))."""
     from services.common.bands import band_layout
+    from services.common.stixels import firm
     from services.eval.metric import FrameTruth, ignore_band_px
     from services.fpht.step import fpht_columns
 
@@ -95,6 +96,7 @@ def trace_frames(frames, cfg) -> dict:
     for stereo, disp, f in frames:
         trace: list = []
         cols, _ = fpht_columns(stereo, disp, cfg, trace)
+        cols = firm(cols)  # FPHT's own output (the tentative tier is the fusion's)
         match = FrameTruth(f.labels, f.instances, ignore_band_px(f.camera.fx)).match(cols)
         fps += match.n_fp
         two_bands = len(trace) == 2

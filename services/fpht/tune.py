@@ -23,6 +23,7 @@ import numpy as np
 
 def judge(frames, cfgs) -> list[dict]:
     """Tallies per config over ``frames`` (list of (StereoFrame, Disparity, LafFrame))."""
+    from services.common.stixels import firm
     from services.eval.metric import FrameTruth, ignore_band_px
     from services.eval.runner import gt_objects
     from services.eval.tally import MethodTally
@@ -34,6 +35,7 @@ def judge(frames, cfgs) -> list[dict]:
         for stereo, disp, f in frames:
             t0 = time.perf_counter()
             cols, diag = fpht_columns(stereo, disp, cfg)
+            cols = firm(cols)  # FPHT's own output (the tentative tier is the fusion's)
             ms.append((time.perf_counter() - t0) * 1e3)
             for band, d in diag.items():
                 for k, v in d.as_dict().items():

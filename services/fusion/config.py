@@ -45,6 +45,12 @@ class FusionConfig(BaseModel):
     prior_points_scale: float = Field(3.0, gt=0.0, description="sigmoid scale of the point-count prior, points")
     prior_height_turn_m: float = Field(0.10, ge=0.0, description="stixel height where the FPHT prior is 0.5, m")
     prior_height_scale_m: float = Field(0.03, gt=0.0, description="sigmoid scale of the height prior, m")
+    tentative_min_p_obstacle: float | None = Field(
+        0.2, ge=0.0, le=1.0,
+        description="a tentative FPHT stixel (weaker evidence than FPHT's own rules, FphtConfig."
+                    "tentative_min_cluster_t_sum) becomes a candidate where UON's mean p(obstacle) over its box "
+                    "reaches this and no other candidate corresponds; then scored like the others. None: never. "
+                    "Chosen on six held-out sets (services/fpht/MODEL.md §15)")
     # eqs. 5-7
     sigma_d_px: float = Field(1.0, gt=0.0, description="disparity noise scale of the energies, px")
     min_valid_disparity_rows: int = Field(2, ge=1, description="rows with a valid disparity needed for p(D); else 0.5")
@@ -69,7 +75,7 @@ PAPER_FUSION: dict = {
     "duplicates": "fpht", "uon_cue": "nonfree", "p_prior": 0.5, "p_thresh": 0.7, "p_fpht_missing": 0.5,
     "fpht_prior_mode": "multiply", "prior_points_turn": 10.0, "prior_points_scale": 3.0,
     "prior_height_turn_m": 0.10, "prior_height_scale_m": 0.03, "sigma_d_px": 1.0, "p_clip": 1e-4,
-    "corridor_free_min": 0.0,
+    "corridor_free_min": 0.0, "tentative_min_p_obstacle": None,
 }
 
 

@@ -320,6 +320,20 @@ def score_candidates(cands: dict, probs: np.ndarray | None, disparity: np.ndarra
     return cands
 
 
+def supported_tentative(tentative: dict, grid_tentative: dict, others: dict, probs: np.ndarray | None,
+                        cfg: FusionConfig = FusionConfig()) -> dict:
+    """The tentative FPHT stixels UON supports, as candidates (channels UON | FPHT): mean p(obstacle)
+    over the box at least ``cfg.tentative_min_p_obstacle`` and no stixel of ``others`` (the OR
+    candidates, same pixels as ``tentative``) corresponding. ``grid_tentative``: the same stixels on the
+    grid of ``probs``. None of them without a heat map or with the rule off."""
+    if cfg.tentative_min_p_obstacle is None or probs is None or count(tentative) == 0:
+        return make_columns(0)
+    keep = p_uon(grid_tentative, probs, "obstacle") >= cfg.tentative_min_p_obstacle
+    if count(others):
+        keep &= ~(overlap_fraction(tentative, others) >= cfg.overlap_min).any(axis=1)
+    return _tagged(select(tentative, keep), CHANNEL_UON | CHANNEL_FPHT)
+
+
 def above_threshold(cols: dict, p_thresh: float) -> dict:
     """The stixels whose confidence reaches ``p_thresh``."""
     return select(cols, cols["confidence"] >= p_thresh)

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from proto import messages as m
-from services.common.stixels import FIELDS, make_columns, scale_columns, select
+from services.common.stixels import FIELDS, concat, firm, make_columns, scale_columns, select, tentative
 from services.fusion import core
 from services.fusion.config import FusionConfig, corridor_enabled
 from services.uon.inference import probs_at
@@ -58,8 +58,9 @@ class Fused:
     """The fusion of one frame: the published message and what it was made from (input pixels)."""
 
     message: m.StixelFrame  # producer "fusion", method "prob": the candidates above p_thresh
-    candidates_or: dict  # the OR list (paper §III-C), before any cue
-    candidates: dict  # the OR list with p_uon, p_fpht, p_disp and the fused confidence
+    candidates_or: dict  # the OR list (paper §III-C) of the firm stixels, before any cue
+    candidates: dict  # the OR list and the tentative FPHT stixels UON supports, with p_uon, p_fpht, p_disp
+    # and the fused confidence
     in_corridor: np.ndarray  # (n,) bool per candidate: its foot stands on free space (all True without a corridor)
     off_corridor: dict  # candidates above p_thresh whose foot is not on free space (reported apart)
 
@@ -76,13 +77,21 @@ def fuse(parts: dict, missing: list[str], cfg: FusionConfig) -> Fused:
     header = header_of(parts)
     empty = make_columns(0)
     uon = columns_of(parts["uon"]) if "uon" in parts else empty
-    fpht = columns_of(parts["fpht"]) if "fpht" in parts else empty
+    fpht_all = columns_of(parts["fpht"]) if "fpht" in parts else empty
+    fpht = firm(fpht_all)
     cands = core.fuse_or(uon, fpht, cfg)
     probs, disparity, camera, grid_w = _cue_inputs(parts)
     in_w = _input_width(parts) or grid_w
     scale = (in_w / grid_w) if (in_w and grid_w) else 1.0
-    grid = scale_columns(cands, 1.0 / scale) if scale != 1.0 else cands
-    scored = core.score_candidates(cands, probs, disparity, camera, cfg, grid_cols=grid, fpht_ran="fpht" in parts)
+
+    def on_grid(cols: dict) -> dict:
+        return scale_columns(cols, 1.0 / scale) if scale != 1.0 else cols
+
+    weak = tentative(fpht_all)
+    supported = core.supported_tentative(weak, on_grid(weak), cands, probs, cfg)
+    scoring = concat(cands, supported)
+    grid = on_grid(scoring)
+    scored = core.score_candidates(scoring, probs, disparity, camera, cfg, grid_cols=grid, fpht_ran="fpht" in parts)
     in_corridor = np.ones(len(scored["u"]), bool)
     if corridor_enabled(cfg) and probs is not None:
         in_corridor = core.foot_free_share(grid, probs, cfg.corridor_rows) >= cfg.corridor_free_min

@@ -20,7 +20,7 @@ from typing import Callable
 import numpy as np
 
 from proto import messages as m
-from services.common.stixels import make_columns, scale_columns
+from services.common.stixels import firm, make_columns, scale_columns
 from services.fusion import core
 from services.fusion.config import PAPER_FUSION, FusionConfig
 from services.fusion.frame import CAMERA_PART, Fused, columns_of, fuse
@@ -138,7 +138,7 @@ def table_methods(uon: m.StixelFrame | None, fpht: m.StixelFrame | None, fused: 
     """Table I's methods of one frame from its published stixel messages (a channel that did not
     publish counts as empty): the channels, AND and OR formed by the fusion's own code, and the
     fused message. ``candidates_or``: the OR list when the fusion already formed it."""
-    u, f = (columns_of(x) if x is not None else make_columns(0) for x in (uon, fpht))
+    u, f = (firm(columns_of(x)) if x is not None else make_columns(0) for x in (uon, fpht))
     return {"fpht": f, "uon": u, "fusion-and": core.fuse_and(u, f, cfg),
             "fusion-or": candidates_or if candidates_or is not None else core.fuse_or(u, f, cfg),
             "fusion-prob": columns_of(fused)}

@@ -81,7 +81,7 @@ def collect(dataset, refs, gammas, confidences, stereo_cfg, uon_cfg, fpht_cfg, p
 
 
 def judge(frames: list[HeldOutFrame], gammas, confidences, variants: dict, fp_target: float) -> list[dict]:
-    from services.common.stixels import select
+    from services.common.stixels import firm, select
     from services.eval.tally import MethodTally, ThresholdSweep
     from services.fusion.config import FusionConfig
     from services.fusion.frame import columns_of, fuse
@@ -99,7 +99,7 @@ def judge(frames: list[HeldOutFrame], gammas, confidences, variants: dict, fp_ta
                     alone["fusion-or"].add(fr.truth.match(fused.candidates_or), fr.objects)
                 lane = select(fused.candidates, fused.in_corridor)  # off-corridor ones are reported apart
                 sweeps[name].add(fr.truth.match(lane), lane["confidence"], fr.objects)
-            alone["fpht"].add(fr.truth.match(columns_of(fr.fpht[g])), fr.objects)
+            alone["fpht"].add(fr.truth.match(firm(columns_of(fr.fpht[g]))), fr.objects)
             alone["uon"].add(fr.truth.match(columns_of(fr.uon[c])), fr.objects)
         summary = {k: {f: t.summary()[f] for f in ("detection_rate", "fp_per_frame", "frames_with_fp")}
                    for k, t in alone.items()}

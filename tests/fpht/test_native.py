@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from services.common.bands import band_layout
+from services.common.stixels import firm, tentative
 from services.eval.metric import ignore_band_px, match_frame
 from services.fpht.config import FphtConfig
 from services.fpht.step import fpht_columns, fpht_step
@@ -26,6 +27,7 @@ def run(name, **cfg):
     r = scenes.scene_native(name)
     frame, disp = scenes.native_messages(name)
     cols, diag = fpht_columns(frame, disp, FphtConfig(**cfg))
+    cols = firm(cols)  # FPHT's own output; the tentative tier is the fusion's (tests/fusion)
     return r, cols, diag, match_frame(cols, r.labels, r.instances, ignore_band_px(r.camera.fx))
 
 
@@ -52,6 +54,23 @@ def test_the_far_band_decides_with_its_own_gamma():
     assert m.detected == {r.objects[0]["instance_id"]}
     _, _, _, m = run("box5", gamma=16.0, gamma_far=1000.0)
     assert m.detected == set()  # the box stands in the far band: its γ decides
+
+
+def test_points_too_weak_for_fpht_are_published_as_tentative_stixels():
+    """At a far-band γ no patch on the 5 cm box reaches, FPHT's own output has nothing on it, but the
+    tentative tier (points from γ 2, the same tested patches) puts stixels there, marked tentative,
+    for the fusion to weigh against UON; without the tier there are none."""
+    r = scenes.scene_native("box5")
+    frame, disp = scenes.native_messages("box5")
+    strict = dict(gamma=1000.0, gamma_far=1000.0)
+    cols, diag = fpht_columns(frame, disp, FphtConfig(**strict))
+    assert len(firm(cols)["u"]) == 0
+    weak = tentative(cols)
+    m = match_frame(weak, r.labels, r.instances, ignore_band_px(r.camera.fx))
+    assert m.detected == {r.objects[0]["instance_id"]} and (weak["tentative"] == 1).all()
+    assert diag["far"].tentative + diag["near"].tentative == len(weak["u"])
+    off, _ = fpht_columns(frame, disp, FphtConfig(**strict, tentative_min_cluster_t_sum=None))
+    assert len(off["u"]) == 0
 
 
 def test_a_cluster_of_weak_points_is_decided_by_its_sum():

@@ -54,6 +54,36 @@ class TestFuseParts:
         assert out.p_disp[0] == pytest.approx(1 / (1 + np.exp(-0.5)), abs=1e-3)
         assert out.confidence[0] >= 0.7
 
+    def test_a_tentative_fpht_stixel_is_reported_only_where_uon_sees_an_obstacle(self):
+        """Two tentative FPHT stixels (weaker evidence than FPHT's own rules) with no UON stixel on
+        either: the one where UON's p(obstacle) is high becomes a candidate and is reported, the
+        one on UON's free road is not; neither is in the OR list (FPHT's own output and UON's)."""
+        parts = messages()
+        del parts["uon"]
+        probs = np.zeros((3, 40, 100), np.float32)
+        probs[0] = 1.0
+        probs[:, 20:30, 10:14] = np.reshape([0.4, 0.5, 0.1], (3, 1, 1))  # below UON's own stixel rule
+        parts["heatmap"] = m.HeatMap(header=header(), probs=(probs * 255).round().astype(np.uint8), input_width=IN_W)
+        f = parts["fpht"]
+        parts["fpht"] = m.StixelFrame.from_columns(f.header, "fpht", 8, {
+            **{k: getattr(f, k) for k in ("u", "width", "v_top", "v_bottom", "llr", "n_points", "height_m",
+                                          "channels")}, "tentative": [1, 1]})
+        fused = fuse(parts, ["uon"], FusionConfig(tentative_min_p_obstacle=0.3))
+        assert len(fused.candidates_or["u"]) == 0
+        assert fused.message.u.tolist() == [20]
+        assert fused.message.channels.tolist() == [m.CHANNEL_UON | m.CHANNEL_FPHT]
+        assert fuse(parts, ["uon"], FusionConfig(tentative_min_p_obstacle=0.6)).message.u.tolist() == []
+        assert fuse(parts, ["uon"], FusionConfig(tentative_min_p_obstacle=None)).message.u.tolist() == []
+
+    def test_a_tentative_stixel_beside_a_corresponding_candidate_is_not_a_second_one(self):
+        parts = messages()
+        f = parts["fpht"]
+        cols = {k: np.concatenate([getattr(f, k), getattr(f, k)[:1]]) for k in
+                ("u", "width", "v_top", "v_bottom", "llr", "n_points", "height_m", "channels")}
+        cols["u"][2] += 2  # a tentative copy of the obstacle's stixel, mostly over it
+        parts["fpht"] = m.StixelFrame.from_columns(f.header, "fpht", 8, {**cols, "tentative": [0, 0, 1]})
+        assert fuse(parts, [], FusionConfig()).message.u.tolist() == [20]
+
     def test_corridor_reports_a_stixel_off_the_free_space_apart(self):
         parts = messages()
         probs = np.zeros((3, 40, 100), np.float32)

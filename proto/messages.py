@@ -214,7 +214,8 @@ class StixelFrame:
     p_disp: np.ndarray = array(("float32",), (1,))
     channels: np.ndarray = array(("int32",), (1,))  # CHANNEL_* bits
     # 1: an FPHT stixel below FPHT's own rules (weaker evidence), which only the fusion may report
-    # where UON sees an obstacle too (FusionConfig.tentative_min_p_obstacle); 0 everywhere else
+    # where UON sees an obstacle too (FusionConfig.tentative_min_p_obstacle); in the fused output a
+    # stixel the fusion took from that tier. 0 everywhere else
     # (absent in recordings made before it: read as all 0)
     tentative: np.ndarray | None = array(("int32",), (1,), default=None)
     method: str = ""

@@ -36,6 +36,11 @@ Reading of the equations:
 
 :func:`fuse_prob` keeps every OR candidate with its confidence; the caller applies ``p_thresh``
 (so the evaluation can sweep it for Fig. 6).
+
+Beyond the paper, FPHT's *tentative* stixels (weaker far-band evidence than FPHT's own rules,
+``tentative`` 1) are not OR candidates: :func:`supported_tentative` adds those where UON's mean
+p(obstacle) over the box reaches ``tentative_min_p_obstacle`` and no OR candidate corresponds, and
+they are then scored like the rest (services/fpht/MODEL.md §15).
 """
 
 from __future__ import annotations

@@ -82,6 +82,12 @@ class TestRoundTrip:
         assert len(g) == 2 and g.missing == ["uon"] and g.degraded
         assert g.rows()[1]["distance_m"] == 12.5
 
+    def test_stixels_tentative_travels_and_a_recording_without_it_reads_as_firm(self):
+        s = m.StixelFrame.from_columns(_header(), "fpht", 8, {"u": [0, 8], "tentative": [0, 1]})
+        assert decode(encode(s), m.StixelFrame).tentative.tolist() == [0, 1]
+        old = decode(_tamper(s, tentative=None), m.StixelFrame)  # a message from before the field
+        assert old.tentative.tolist() == [0, 0] and old.tentative.dtype == np.int32
+
     def test_every_message_type_round_trips(self):
         msgs = [
             m.Disparity(header=_header(), camera=_camera(), disparity=np.zeros((32, 64), np.float16), input_width=128),
@@ -193,3 +199,4 @@ class TestMalformed:
     def test_stixel_columns_of_unequal_length(self):
         s = m.StixelFrame.from_columns(_header(), "fpht", 8, {"u": [0, 8]})
         assert self._kind(_tamper(s, v_top=np.zeros(3, np.int32)), m.StixelFrame) == "shape"
+        assert self._kind(_tamper(s, tentative=np.zeros(3, np.int32)), m.StixelFrame) == "shape"

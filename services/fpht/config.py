@@ -243,6 +243,12 @@ class FphtConfig(BaseModel):
         2.0, ge=-1000.0, le=10000.0,
         description="γ of a tentative far-band point (None: gamma_far); the patches tested and refined are the "
                     "firm test's, only the points differ. 1: one instance fewer at three false positives more")
+    tentative_gamma_grid: float | None = Field(
+        None, ge=-1000.0, le=10000.0,
+        description="γ of a tentative point on the one grid of an input no wider than the processing width "
+                    "(None: no tentative tier there). On two 1024 px held-out sets (data/tune1024, data/valB1024: "
+                    "40 frames, 66 instances) 2, 4 and 6 find no instance more and add 4-7 and 1-2 false positives "
+                    "(services/fpht/MODEL.md §15)")
     reverse_test: bool = Field(
         True,
         description="test every kept obstacle point the other way round as well (its right patch explained in the left "
@@ -272,11 +278,15 @@ class FphtConfig(BaseModel):
 
     def tentative_config(self, where: Literal["far", "near", "grid"]) -> "FphtConfig | None":
         """The rules of the tentative tier on grid ``where`` (its γ and T sums in place of the firm
-        ones; this config being the band's), or None: the tier is the far band's only."""
-        if self.tentative_min_cluster_t_sum is None or where != "far":
+        ones; this config being the band's), or None: the tier is the far band's and, with
+        ``tentative_gamma_grid``, the one grid's."""
+        if self.tentative_min_cluster_t_sum is None or where == "near":
+            return None
+        gamma = self.tentative_gamma_far if where == "far" else self.tentative_gamma_grid
+        if where == "grid" and gamma is None:
             return None
         return self.model_copy(update={
-            "gamma": self.gamma if self.tentative_gamma_far is None else self.tentative_gamma_far,
+            "gamma": self.gamma if gamma is None else gamma,
             "min_cluster_t_sum": self.tentative_min_cluster_t_sum,
             "min_stixel_t_sum": self.tentative_min_stixel_t_sum, "tentative_min_cluster_t_sum": None})
 

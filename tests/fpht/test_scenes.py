@@ -44,6 +44,16 @@ def test_box_of_20_cm_at_20_m_is_found_at_its_distance():
         assert u0 - 16 <= cols["u"][i] <= u1 + 16 and v0 - 8 <= cols["v_top"][i] <= v1 + 8
 
 
+def test_the_one_grids_tentative_tier_is_an_option():
+    """With the firm γ out of reach the box has no stixel; the one grid's tentative tier (off by
+    default) finds it from points of T > 4, marked tentative."""
+    strict = dict(SENSITIVE, gamma=1000.0)
+    r, cols = run("box", **strict)
+    assert len(cols["u"]) == 0
+    r, cols = run("box", **strict, tentative_gamma_grid=4.0)
+    assert judged(r, cols).detected == {r.objects[0]["instance_id"]} and (cols["tentative"] == 1).all()
+
+
 def test_the_one_grid_leaves_out_road_beside_a_near_obstacles_left_edge():
     """On the one grid of a narrower input the road beside a near box's left edge, hidden from the
     right camera, gives fewer false positives with the edge-strip rule (FphtConfig.edge_strip)."""

@@ -36,6 +36,7 @@ class FusionNode(Service):
     def setup(self) -> None:
         self.join = self._make_join(self.config)
         self.outcomes = {"complete": 0, "degraded": 0, "dropped": 0, "skipped_by_stereo": 0}
+        self.tentative_reported = 0  # reported stixels taken from FPHT's tentative tier (with UON's support)
 
     @staticmethod
     def _make_join(cfg: FusionConfig) -> FrameJoin:
@@ -78,6 +79,7 @@ class FusionNode(Service):
         out = fused.message
         out.compute_ms = (time.perf_counter() - t0) * 1e3
         self.outcomes["degraded" if out.degraded else "complete"] += 1
+        self.tentative_reported += int(out.tentative.sum())
         self.publish("fusion.stixels", out)
         if corridor_enabled(self.config):
             # what the corridor keeps out of the lane is reported, never silently dropped
@@ -87,4 +89,5 @@ class FusionNode(Service):
 
     def status_extra(self) -> dict[str, Any]:
         return {"frames": dict(getattr(self, "outcomes", {})), "pending": len(getattr(self, "join", ())),
-                "late_parts": getattr(getattr(self, "join", None), "late", 0)}
+                "late_parts": getattr(getattr(self, "join", None), "late", 0),
+                "stixels_from_tentative": getattr(self, "tentative_reported", 0)}

@@ -98,3 +98,24 @@ def test_a_corridor_publishes_what_it_keeps_out_of_the_lane():
         node.handle(STREAM[part], msg)
     assert plain.of("fusion/off_corridor", m.StixelFrame) == []
     assert plain.of("fusion/stixels", m.StixelFrame)[0].u.tolist() == [20, 120]
+
+
+def test_stixels_taken_from_fphts_tentative_tier_are_counted():
+    """A tentative FPHT stixel where UON's p(obstacle) is high (the obstacle of the test frame, 0.9)
+    is reported, and the node's status counts it; the one on the road is not."""
+    session = RecordingSession()
+    node = FusionNode(session, config=FusionConfig())
+    node.setup()
+    parts = messages(1)
+    f = parts["fpht"]
+    parts["fpht"] = m.StixelFrame.from_columns(f.header, "fpht", 8, {
+        **{k: getattr(f, k) for k in ("u", "width", "v_top", "v_bottom", "llr", "n_points", "height_m", "channels")},
+        "tentative": [1, 1]})
+    del parts["uon"]
+    node.handle("camera.frame", camera_frame(1))
+    node.handle("uon.stixels", m.StixelFrame.empty(f.header, "uon", 8))
+    for part, msg in parts.items():
+        node.handle(STREAM[part], msg)
+    (fused,) = session.of("fusion/stixels", m.StixelFrame)
+    assert fused.u.tolist() == [20] and fused.tentative.tolist() == [1]
+    assert node.status_extra()["stixels_from_tentative"] == 1

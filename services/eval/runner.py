@@ -160,6 +160,11 @@ def table_markdown(metrics: dict) -> str:
     if px and px.get("ap") is not None:
         pixel = (f"\nPixel level (UON p(obstacle), free space ∪ obstacle pixels): AP {100 * px['ap']:.1f} %, "
                  f"FPR at 95 % TPR {100 * px['fpr_at_95_tpr']:.1f} %.\n")
+    order = [n for n in METHOD_INFO if n in metrics["methods"]] + [n for n in metrics["methods"] if n not in METHOD_INFO]
+    spans = [f"{METHOD_INFO[n][0] if n in METHOD_INFO else n} {100 * ci[0]:.0f}–{100 * ci[1]:.0f}"
+             for n in order if (ci := metrics["methods"][n].get("detection_rate_ci95"))]
+    interval = ("\n95 % intervals of the detection rates, frames resampled (bootstrap): " + ", ".join(spans) + " %.\n"
+                if spans else "")
     misses = metrics.get("misses")
     why = ""
     if misses:
@@ -167,7 +172,7 @@ def table_markdown(metrics: dict) -> str:
         fps = ", ".join(f"{k} {v}" for k, v in misses["false_positives_by_channel"].items()) or "none"
         why = (f"\n{misses['method']}: {misses['misses']} missed instances ({reasons}); "
                f"{misses['false_positives']} false positives by channel ({fps}). Every one in misses.json.\n")
-    return caption + head + "\n".join(rows) + "\n" + pixel + why
+    return caption + head + "\n".join(rows) + "\n" + pixel + interval + why
 
 
 def _rate_or_none(v):

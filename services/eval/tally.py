@@ -64,6 +64,26 @@ def _json_float(x: float):
     return None if not np.isfinite(x) else float(x)
 
 
+def detection_interval(hits: np.ndarray, frame: np.ndarray, frames: int, resamples: int = 2000,
+                       seed: int = 0) -> list[float] | None:
+    """95 % interval of the detection rate, resampling whole frames with replacement (objects of one
+    frame share its scene, so they are not independent draws); None without objects.
+
+    Example: 2 of 4 objects found, two frames: the rate of one frame or the other or both.
+        >>> detection_interval(np.array([1, 1, 0, 0], bool), np.array([0, 0, 1, 1]), 2)
+        [0.0, 1.0]
+    """
+    if hits.size == 0 or frames == 0:
+        return None
+    found = np.bincount(frame, weights=hits.astype(np.float64), minlength=frames)
+    total = np.bincount(frame, minlength=frames).astype(np.float64)
+    pick = np.random.default_rng(seed).integers(0, frames, (resamples, frames))
+    n = total[pick].sum(axis=1)
+    rates = np.where(n > 0, found[pick].sum(axis=1) / np.maximum(n, 1), np.nan)
+    lo, hi = np.nanpercentile(rates, [2.5, 97.5])
+    return [float(lo), float(hi)]
+
+
 class MethodTally:
     """Table I row of one method: detection rate, FP per frame, share of frames with an FP."""
 
@@ -74,6 +94,7 @@ class MethodTally:
         self._dist: list[float] = []
         self._hpx: list[float] = []
         self._hit: list[bool] = []
+        self._frame: list[int] = []  # the frame of each object (the interval resamples frames)
 
     def add(self, match: FrameMatch, objects: list[GtObject]) -> None:
         self.frames += 1
@@ -83,6 +104,7 @@ class MethodTally:
             self._dist.append(o.distance_m)
             self._hpx.append(o.height_px)
             self._hit.append(o.instance_id in match.detected)
+            self._frame.append(self.frames - 1)
 
     @property
     def objects(self) -> int:
@@ -98,6 +120,7 @@ class MethodTally:
             "frames_with_fp": self.frames_with_fp / self.frames if self.frames else 0.0,
             "objects": int(hits.size),
             "detected": int(hits.sum()),
+            "detection_rate_ci95": detection_interval(hits, np.asarray(self._frame, np.int64), self.frames),
             "false_positives": int(self.fp_total),
             "by_distance": _binned(dist, hits, DISTANCE_BINS_M, "m"),
             "by_height_px": _binned(hpx, hits, HEIGHT_BINS_PX, "px"),

@@ -115,6 +115,26 @@ def test_method_tally_counts_frames_without_objects():
     assert s["objects"] == 0 and s["fp_per_frame"] == 2.0 and s["frames_with_fp"] == 1.0
 
 
+def test_detection_interval_resamples_frames():
+    """Half the frames find their two objects, half find none: the rate is 0.5 and its interval
+    spans it; with ten times the frames the interval is narrower; all found is [1, 1]."""
+    def tally(frames, found):
+        t = MethodTally()
+        for i in range(frames):
+            hit = found(i)
+            m = FrameMatch(tp=np.array([hit]), fp=np.zeros(1, bool), instance=np.array([1 if hit else 0]),
+                           free_fraction=np.zeros(1), obstacle_fraction=np.ones(1), detected={1, 2} if hit else set())
+            t.add(m, [GtObject(1, 20.0, 0.2, 10.0), GtObject(2, 40.0, 0.1, 5.0)])
+        return t.summary()
+
+    few, many = tally(10, lambda i: i % 2 == 0), tally(100, lambda i: i % 2 == 0)
+    (lo, hi), (lo2, hi2) = few["detection_rate_ci95"], many["detection_rate_ci95"]
+    assert few["detection_rate"] == 0.5 and lo < 0.5 < hi and lo2 < 0.5 < hi2
+    assert hi2 - lo2 < (hi - lo) / 2
+    assert tally(5, lambda i: True)["detection_rate_ci95"] == [1.0, 1.0]
+    assert MethodTally().summary()["detection_rate_ci95"] is None
+
+
 class TestPixel:
     def test_average_precision_by_hand(self):
         # scores: obstacle 0.9, free 0.8, obstacle 0.7, free 0.1 -> precision 1 at recall 0.5, 2/3 at recall 1
@@ -154,6 +174,7 @@ def test_report_files(tmp_path):
     assert "| Fusion-Prob | ✓ | ✓ | 100.0 | 0.000 | 0.0 | 82.8 | 0.496 | 24.4 |" in table
     assert "| Fusion-OR | ✓ | ✓ | 100.0 | 1.000 | 100.0 |" in table
     assert table.index("Fusion-OR") < table.index("Fusion-Prob")  # the paper's row order
+    assert "95 % intervals of the detection rates, frames resampled (bootstrap): Fusion-OR 100–100, Fusion-Prob 100–100 %." in table
     for name in ("fig4_detection_rate_over_distance", "fig5_detection_rate_over_height", "fig6_detection_rate_vs_fp"):
         assert files[name].stat().st_size > 1000
 

@@ -546,12 +546,20 @@ def detect_grid(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, came
                                                             skip | hidden | unmatched, chroma)
     points = obstacle_points(stats, cfg)
     candidates = points.copy() if trace is not None else None
+    tcfg = cfg.tentative_config(where)
+    weak = obstacle_points(stats, tcfg) if tcfg is not None else np.zeros_like(points)
     screen = _Screen(grid, disparity, road_d, camera, where, channels, max_disparity)
-    firm = screen(points, stats, cfg)
-    points, nearer, beside_edge, inconsistent = firm.points, firm.nearer, firm.beside_edge, firm.inconsistent
-    untestable = hidden | firm.hidden
-    cols = stixels_from_points(points, firm.stats, grid, camera, cfg, disparity.shape, disparity)
-    tentative = _tentative_stixels(stats, cols, screen, cfg, disparity)
+    # the rules that judge each point alone run once over both tiers' points
+    seen = screen.per_point(points | weak, stats, cfg)
+    nearer, beside_edge = seen.nearer & points, seen.beside_edge & points
+    untestable = hidden | (seen.hidden & points)
+    tiers = [(seen.points & points, cfg)] + ([(seen.points & weak, tcfg)] if tcfg is not None else [])
+    (points, firm_stats, inconsistent), *weak_tier = screen.reverse(tiers, stats)
+    cols = stixels_from_points(points, firm_stats, grid, camera, cfg, disparity.shape, disparity)
+    tentative = make_columns(0)
+    if weak_tier:
+        weak_points, weak_stats, _ = weak_tier[0]
+        tentative = _tentative_stixels(weak_points, weak_stats, cols, screen, tcfg)
     if trace is not None:
         trace.append(GridTrace(where=where, grid=grid, tested=stats.valid.copy(), candidates=candidates,
                                points=points.copy(), columns=cols))
@@ -564,22 +572,21 @@ def detect_grid(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, came
 
 
 @dataclass
-class _Screened:
-    """Obstacle points after the rules that follow the test, and what each rule left out."""
+class _Seen:
+    """Obstacle points after the rules that judge each point alone, and what each rule left out."""
 
     points: np.ndarray
-    stats: PatchStats  # the statistics the sums use (T, or min(T, T_r) with reverse_evidence)
-    nearer: np.ndarray
-    hidden: np.ndarray
-    beside_edge: np.ndarray
-    inconsistent: np.ndarray
+    nearer: np.ndarray  # nearer than the band's disparity range
+    hidden: np.ndarray  # hidden behind a nearer surface
+    beside_edge: np.ndarray  # on road beside an obstacle's left edge
 
 
 @dataclass
 class _Screen:
     """The rules between the test and the clusters on one grid: points nearer than the band, hidden
-    behind a nearer surface, on road beside an obstacle's left edge, failing the reverse test.
-    Called once for the firm points and once for the tentative tier's."""
+    behind a nearer surface, on road beside an obstacle's left edge (:meth:`per_point`), failing the
+    reverse test (:meth:`reverse`). Both tiers go through them: the per-point rules once over the
+    union of their points, the reverse statistic once over the union of their kept points."""
 
     grid: Grid
     disparity: np.ndarray
@@ -589,16 +596,15 @@ class _Screen:
     channels: list
     max_disparity: float | None
 
-    def __call__(self, points: np.ndarray, stats: PatchStats, cfg: FphtConfig) -> _Screened:
+    def per_point(self, points: np.ndarray, stats: PatchStats, cfg: FphtConfig) -> _Seen:
+        """Each point judged alone (its answer does not depend on the other points or on γ)."""
         grid, disparity, road_d, camera, channels = self.grid, self.disparity, self.road_d, self.camera, self.channels
-        where, max_disparity = self.where, self.max_disparity
         points = points.copy()
-        near_px = np.inf if max_disparity is None else float(max_disparity)
         nearer = np.zeros(grid.shape, bool)
-        if max_disparity is not None:
-            nearer = points & (stats.alpha_o > near_px)
+        if self.max_disparity is not None:
+            nearer = points & (stats.alpha_o > float(self.max_disparity))
             points &= ~nearer
-        untestable = np.zeros(grid.shape, bool)
+        hidden = np.zeros(grid.shape, bool)
         if cfg.visibility and cfg.nearer_occluders and points.any():
             # any surface nearer than a point's own obstacle plane occludes it (visibility.hidden_behind_nearer)
             pi, pj = np.nonzero(points)
@@ -612,10 +618,10 @@ class _Screen:
                 behind = hidden_behind_nearer(disparity, road_d, grid, pi, pj, alpha, cfg.visibility_tol_px,
                                               cfg.nearer_margin_px, cfg.nearer_margin_rel)
             hid = behind > cfg.max_hidden_share
-            untestable[pi[hid], pj[hid]] = True
+            hidden[pi[hid], pj[hid]] = True
             points[pi[hid], pj[hid]] = False
         beside_edge = np.zeros(grid.shape, bool)
-        if cfg.edge_strip_in(where) and channels and points.any():
+        if cfg.edge_strip_in(self.where) and channels and points.any():
             # road beside an obstacle's left edge passes on the edge's columns (services.fpht.evidence)
             pi, pj = np.nonzero(points)
             if cfg.edge_strip == "near":  # where the road is nearer than split_m (the near band's range)
@@ -626,37 +632,52 @@ class _Screen:
             right_of_cell = col > grid.u_c[pj] + cfg.stride_u_px / 2.0
             beside_edge[pi[right_of_cell], pj[right_of_cell]] = True
             points &= ~beside_edge
-        inconsistent = np.zeros(grid.shape, bool)
-        kept = _kept_points(points, stats, cfg) if cfg.reverse_test and points.any() else None
-        if kept is not None:
-            # only the points of clusters the cluster rules keep: losing points never lets a cluster
-            # pass that failed (its sums only shrink), so testing the others would change nothing
-            pi, pj = kept[0], kept[1]
+        return _Seen(points, nearer, hidden, beside_edge)
+
+    def reverse(self, tiers: list[tuple[np.ndarray, FphtConfig]], stats: PatchStats
+                ) -> list[tuple[np.ndarray, PatchStats, np.ndarray]]:
+        """Per (points, config) tier: its points without those failing the reverse test at its γ,
+        the statistics its sums use (T, or min(T, T_r) with ``reverse_evidence``) and the points
+        the test removed. Only the points of clusters the tier's rules keep are tested: losing points
+        never lets a cluster pass that failed (its sums only shrink), so testing the others would
+        change nothing. T_r is computed once per point, whichever tiers keep it."""
+        kept = [_kept_points(p, stats, c) if c.reverse_test and p.any() else None for p, c in tiers]
+        t_r = np.zeros(self.grid.shape, np.float32)
+        wanted = np.zeros(self.grid.shape, bool)
+        for k in kept:
+            if k is not None:
+                wanted[k[0], k[1]] = True
+        if wanted.any():
+            pi, pj = np.nonzero(wanted)
             # on the forward test's own blurred images and noise σ of every channel
-            t_r = reverse_statistic(channels, grid.v_s[pi], grid.u_s[pj], grid.size, stats.alpha_o[pi, pj], camera,
-                                    model_sigma_px=cfg.model_sigma_px, min_texture_snr=cfg.min_texture_snr,
-                                    compiled=cfg.compiled)
-            bad = ~(t_r > cfg.gamma)  # the forward test's threshold (obstacle_points)
-            inconsistent[pi[bad], pj[bad]] = True
-            points &= ~inconsistent
-            if cfg.reverse_evidence:
-                # a point's evidence is what both directions agree on: the smaller of T and T_r
-                t = stats.t.copy()
-                t[pi, pj] = np.minimum(t[pi, pj], t_r)
-                stats = replace(stats, t=t)
-        return _Screened(points, stats, nearer, untestable, beside_edge, inconsistent)
+            cfg = tiers[0][1]  # the tiers differ in γ and T sums only (FphtConfig.tentative_config)
+            t_r[pi, pj] = reverse_statistic(self.channels, self.grid.v_s[pi], self.grid.u_s[pj], self.grid.size,
+                                            stats.alpha_o[pi, pj], self.camera, model_sigma_px=cfg.model_sigma_px,
+                                            min_texture_snr=cfg.min_texture_snr, compiled=cfg.compiled)
+        out = []
+        for (points, cfg), k in zip(tiers, kept):
+            inconsistent = np.zeros(self.grid.shape, bool)
+            tier_stats = stats
+            if k is not None:
+                pi, pj = k[0], k[1]
+                bad = ~(t_r[pi, pj] > cfg.gamma)  # the forward test's threshold (obstacle_points)
+                inconsistent[pi[bad], pj[bad]] = True
+                points = points & ~inconsistent
+                if cfg.reverse_evidence:
+                    # a point's evidence is what both directions agree on: the smaller of T and T_r
+                    t = stats.t.copy()
+                    t[pi, pj] = np.minimum(t[pi, pj], t_r[pi, pj])
+                    tier_stats = replace(stats, t=t)
+            out.append((points, tier_stats, inconsistent))
+        return out
 
 
-def _tentative_stixels(stats: PatchStats, firm: dict[str, np.ndarray], screen: _Screen, cfg: FphtConfig,
-                       disparity: np.ndarray) -> dict[str, np.ndarray]:
-    """The tentative tier's stixels (``tentative`` 1) where no firm stixel lies: points of the same
-    tested patches at the tier's γ, screened by the same rules, clustered by the tier's T sums
-    (:meth:`FphtConfig.tentative_config`). Empty without a tier (and outside the far band)."""
-    tcfg = cfg.tentative_config(screen.where)
-    if tcfg is None:
-        return make_columns(0)
-    weak = screen(obstacle_points(stats, tcfg), stats, tcfg)
-    cols = stixels_from_points(weak.points, weak.stats, screen.grid, screen.camera, tcfg, disparity.shape, disparity)
+def _tentative_stixels(points: np.ndarray, stats: PatchStats, firm: dict[str, np.ndarray], screen: _Screen,
+                       tcfg: FphtConfig) -> dict[str, np.ndarray]:
+    """The tentative tier's stixels (``tentative`` 1) from its screened points, where no firm stixel
+    lies (:meth:`FphtConfig.tentative_config` gives its γ and T sums)."""
+    d = screen.disparity
+    cols = stixels_from_points(points, stats, screen.grid, screen.camera, tcfg, d.shape, d)
     if count(cols) and count(firm):
         cols = select(cols, ~(overlap_fraction(cols, firm) > 0).any(axis=1))
     cols["tentative"][:] = 1

@@ -140,19 +140,19 @@ def table_markdown(metrics: dict) -> str:
     head = ("|  | geom. | sem. | Detection Rate [%] | FP per frame | % frames with FP | "
             "paper: Detection Rate [%] | paper: FP per frame | paper: % frames with FP |\n"
             "|---|---|---|---|---|---|---|---|---|\n")
+    # the paper's rows in its order, then any method the paper does not have
+    order = [n for n in METHOD_INFO if n in metrics["methods"]] + [n for n in metrics["methods"] if n not in METHOD_INFO]
     rows = []
-    for name, (label, geom, sem) in METHOD_INFO.items():
-        if name not in metrics["methods"]:
-            continue
+    for name in order:
         s = metrics["methods"][name]
-        p = PAPER_TABLE.get(name)
-        paper = f"{p[0]:.1f} | {p[1]:.3f} | {p[2]:.1f}" if p else "– | – | –"
-        rows.append(f"| {label} | {tick[geom]} | {tick[sem]} | {100 * s['detection_rate']:.1f} | "
-                    f"{s['fp_per_frame']:.3f} | {100 * s['frames_with_fp']:.1f} | {paper} |")
-    for name, s in metrics["methods"].items():  # any method the paper does not have
-        if name not in METHOD_INFO:
-            rows.append(f"| {name} | | | {100 * s['detection_rate']:.1f} | {s['fp_per_frame']:.3f} | "
-                        f"{100 * s['frames_with_fp']:.1f} | | | |")
+        figures = f"{100 * s['detection_rate']:.1f} | {s['fp_per_frame']:.3f} | {100 * s['frames_with_fp']:.1f}"
+        if name in METHOD_INFO:
+            label, geom, sem = METHOD_INFO[name]
+            p = PAPER_TABLE.get(name)
+            paper = f"{p[0]:.1f} | {p[1]:.3f} | {p[2]:.1f}" if p else "– | – | –"
+            rows.append(f"| {label} | {tick[geom]} | {tick[sem]} | {figures} | {paper} |")
+        else:
+            rows.append(f"| {name} | | | {figures} | | | |")
     caption = (f"Measured on {metrics['dataset']} ({metrics['split']}): {metrics['frames']} frames, "
                f"{metrics['objects']} obstacle instances. Paper: Lost and Found test set (Ramos et al., Table I).\n\n")
     px = metrics.get("pixel")
@@ -160,7 +160,6 @@ def table_markdown(metrics: dict) -> str:
     if px and px.get("ap") is not None:
         pixel = (f"\nPixel level (UON p(obstacle), free space ∪ obstacle pixels): AP {100 * px['ap']:.1f} %, "
                  f"FPR at 95 % TPR {100 * px['fpr_at_95_tpr']:.1f} %.\n")
-    order = [n for n in METHOD_INFO if n in metrics["methods"]] + [n for n in metrics["methods"] if n not in METHOD_INFO]
     spans = [f"{METHOD_INFO[n][0] if n in METHOD_INFO else n} {100 * ci[0]:.0f}–{100 * ci[1]:.0f}"
              for n in order if (ci := metrics["methods"][n].get("detection_rate_ci95"))]
     interval = ("\n95 % intervals of the detection rates, frames resampled (bootstrap): " + ", ".join(spans) + " %.\n"

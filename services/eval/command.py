@@ -42,6 +42,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--stixels-out", default=None, metavar="FILE.jsonl",
                         help="also write every frame's published stixel messages (uon, fpht, fusion), one JSON "
                              "line per frame, as the running system would publish them")
+    parser.add_argument("--paired-with", default=None, metavar="REPORT",
+                        help="an earlier report on the same scenes (its folder or metrics.json), e.g. the other "
+                             "style's test split: every method's detection rate here minus there, paired "
+                             "instance by instance, with a 95 %% interval, in metrics.json and table.md")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -173,6 +177,13 @@ def run(args: argparse.Namespace) -> int:
 
     cfgs = channel_configs(args.set, args.p_thresh)
     fusion = cfgs["fusion"]
+    paired_with = None
+    if args.paired_with:  # read before the long run: a wrong path fails now, not after it
+        from services.eval.paired import load_report
+        try:
+            paired_with = load_report(args.paired_with)
+        except ValueError as exc:
+            raise SystemExit(f"lostcargo eval: --paired-with {exc}") from None
     recorded = False
     if args.replay:
         try:
@@ -211,6 +222,9 @@ def run(args: argparse.Namespace) -> int:
         except ValueError as exc:  # a recording that turns out damaged or without ground truth
             raise SystemExit(f"lostcargo eval: {exc}") from None
     metrics = evaluation.metrics(dataset=name, split=args.split if not args.replay else "recording")
+    if paired_with is not None:
+        from services.eval.paired import paired_report
+        metrics["paired_with"] = paired_report(metrics, paired_with, args.paired_with)
     if evaluation.skipped:
         print(f"{evaluation.skipped} recorded camera frame(s) had no fused output and are not scored",
               file=sys.stderr)

@@ -82,6 +82,7 @@ class Evaluation:
         self.pixel = PixelTally()
         self.fpht_prior = FphtPriorTally()
         self.frames = 0
+        self.frame_names: list[str] = []  # in evaluation order (the instances' frame indices point here)
         self.skipped = 0  # frames without a result (a recording's frame that was never fused)
         self.timings: dict[str, list[float]] = {}
 
@@ -94,6 +95,7 @@ class Evaluation:
             raise KeyError(f"method(s) {missing} produced no result (have {sorted(result.methods)})")
         truth = FrameTruth(labels, instances, ignore_band_px(fx_px, self.metric.ignore_band_deg), self.metric)
         self.frames += 1
+        self.frame_names.append(name)
         matches = {method: truth.match(result.methods[method]) for method in self.methods}
         for method, match in matches.items():
             self.tallies[method].add(match, objects)
@@ -114,7 +116,7 @@ class Evaluation:
         objects = self.tallies[self.methods[0]].objects if self.methods else 0
         out = {
             "dataset": dataset, "split": split, "frames": self.frames, "frames_without_result": self.skipped,
-            "objects": objects,
+            "objects": objects, "frame_names": self.frame_names,
             "methods": {m: t.summary() for m, t in self.tallies.items()},
             "metric": {"fp_overlap": self.metric.fp_overlap, "tp_overlap": self.metric.tp_overlap,
                        "ignore_band_deg": self.metric.ignore_band_deg},
@@ -164,6 +166,14 @@ def table_markdown(metrics: dict) -> str:
              for n in order if (ci := metrics["methods"][n].get("detection_rate_ci95"))]
     interval = ("\n95 % intervals of the detection rates, frames resampled (bootstrap): " + ", ".join(spans) + " %.\n"
                 if spans else "")
+    paired = metrics.get("paired_with")
+    gaps = [f"{METHOD_INFO[n][0] if n in METHOD_INFO else n} {100 * g['gap']:+.1f} "
+            f"({100 * g['gap_ci95'][0]:+.0f} to {100 * g['gap_ci95'][1]:+.0f})"
+            for n in order if paired and (g := paired["methods"].get(n))]
+    if gaps:
+        n_pairs = max(g["instances"] for g in paired["methods"].values())
+        interval += (f"\nDetection rate here minus {paired['report']}, the same {n_pairs} instances paired "
+                     f"(points; 95 % interval, frames resampled in both at once): " + ", ".join(gaps) + ".\n")
     misses = metrics.get("misses")
     why = ""
     if misses:
@@ -284,7 +294,7 @@ def run_frames(frames: Iterable, detect: Callable, evaluation: Evaluation, progr
         if result is None:
             evaluation.skipped += 1
         else:
-                evaluation.add(np.asarray(frame.labels), np.asarray(frame.instances), float(frame.camera.fx),
+            evaluation.add(np.asarray(frame.labels), np.asarray(frame.instances), float(frame.camera.fx),
                            gt_objects(frame), result, left=getattr(frame, "left", None),
                            name=getattr(getattr(frame, "ref", None), "stem", ""))
         if progress is not None:

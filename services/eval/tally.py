@@ -95,6 +95,7 @@ class MethodTally:
         self._hpx: list[float] = []
         self._hit: list[bool] = []
         self._frame: list[int] = []  # the frame of each object (the interval resamples frames)
+        self._id: list[int] = []
 
     def add(self, match: FrameMatch, objects: list[GtObject]) -> None:
         self.frames += 1
@@ -105,6 +106,7 @@ class MethodTally:
             self._hpx.append(o.height_px)
             self._hit.append(o.instance_id in match.detected)
             self._frame.append(self.frames - 1)
+            self._id.append(int(o.instance_id))
 
     @property
     def objects(self) -> int:
@@ -121,6 +123,9 @@ class MethodTally:
             "objects": int(hits.size),
             "detected": int(hits.sum()),
             "detection_rate_ci95": detection_interval(hits, np.asarray(self._frame, np.int64), self.frames),
+            # every instance's outcome, [frame index, instance id, 0/1]: what a comparison of two reports
+            # on the same scenes pairs (services.eval.paired)
+            "instance_hits": [[f, i, int(h)] for f, i, h in zip(self._frame, self._id, self._hit)],
             "false_positives": int(self.fp_total),
             "by_distance": _binned(dist, hits, DISTANCE_BINS_M, "m"),
             "by_height_px": _binned(hpx, hits, HEIGHT_BINS_PX, "px"),

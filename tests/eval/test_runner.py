@@ -10,7 +10,7 @@ from proto.messages import CameraModel
 from services.common.stixels import make_columns
 from services.eval.metric import FrameMatch
 from services.eval.pixel import PixelTally
-from services.eval.runner import Evaluation, FrameResult, run_frames, table_markdown, write_report
+from services.eval.runner import Evaluation, FrameResult, gt_objects, run_frames, table_markdown, write_report
 from services.eval.tally import GtObject, MethodTally, ThresholdSweep
 
 CAM = CameraModel(fx=229.2, fy=229.2, u0=50.0, v0=20.0, baseline_m=0.2, height_m=1.2, pitch_rad=0.0,
@@ -133,6 +133,41 @@ def test_detection_interval_resamples_frames():
     assert hi2 - lo2 < (hi - lo) / 2
     assert tally(5, lambda i: True)["detection_rate_ci95"] == [1.0, 1.0]
     assert MethodTally().summary()["detection_rate_ci95"] is None
+
+
+def test_paired_gap_pairs_instances_of_the_same_frames(tmp_path):
+    """Two reports on the same 20 frames: here finds both objects of every frame, there misses the
+    second object of every other frame. The gap is 0.25 with an interval around it; a frame only
+    one report holds is left out of the pairs; the table says it in one line."""
+    from services.eval.paired import load_report, paired_gap, paired_report
+
+    def report(frames, miss):
+        ev = Evaluation(["fpht"])
+        for i in range(frames):
+            rects = [ON_A] if miss(i) else [ON_A, ON_B]
+            ev.add(frame().labels, frame().instances, CAM.fx, gt_objects(frame()),
+                   FrameResult(methods={"fpht": stixels(*rects)}), name=f"f{i:02d}")
+        return ev.metrics("toy", "test")
+
+    here, there = report(20, lambda i: False), report(21, lambda i: i % 2 == 0)
+    g = paired_gap(here, there, "fpht")
+    assert g["instances"] == 40 and g["instances_there_only"] == 2 and g["instances_here_only"] == 0
+    assert (g["detection_rate"], g["detection_rate_there"], g["gap"]) == (1.0, 0.75, 0.25)
+    assert (g["found_here_only"], g["found_there_only"]) == (10, 0)
+    lo, hi = g["gap_ci95"]
+    assert 0.0 < lo < 0.25 < hi < 0.5
+    assert paired_gap(there, there, "fpht")["gap_ci95"] == [0.0, 0.0]
+    here["paired_with"] = paired_report(here, there, "there")
+    write_report(here, tmp_path)
+    assert ("Detection rate here minus there, the same 40 instances paired (points; 95 % interval, frames "
+            "resampled in both at once): FPHT-Stixels +25.0") in (tmp_path / "table.md").read_text()
+    assert load_report(tmp_path)["methods"]["fpht"]["instance_hits"][:2] == [[0, 2001, 1], [0, 2002, 1]]
+    (tmp_path / "metrics.json").write_text("{")
+    with pytest.raises(ValueError, match="not a JSON report"):
+        load_report(tmp_path)
+    (tmp_path / "metrics.json").write_text(json.dumps({"methods": {"fpht": {"detection_rate": 1.0}}}))
+    with pytest.raises(ValueError, match="no per-instance outcomes"):
+        load_report(tmp_path / "metrics.json")
 
 
 class TestPixel:

@@ -97,6 +97,20 @@ def test_eval_writes_the_report(tmp_path, dataset, tiny_model):
     assert "fusion-prob" in proc.stdout
 
     lostcargo("eval", "--data", dataset, "--out", tmp_path / "r2", "--model", tiny_model, "--methods", "uon,fpht",
-              "--limit", 1, "--no-progress")
+              "--limit", 1, "--no-progress", "--width", 256, "--paired-with", out)
     m2 = json.loads((tmp_path / "r2" / "metrics.json").read_text())
     assert set(m2["methods"]) == {"uon", "fpht"} and m2["frames"] == 1
+    # paired with the first report on the frame both hold: the same code, so no gap and no spread
+    paired = m2["paired_with"]["methods"]
+    assert set(paired) == {"uon", "fpht"}
+    assert all(g["instances"] == 1 and g["instances_there_only"] == 1 and g["gap"] == 0.0
+               and g["gap_ci95"] == [0.0, 0.0] for g in paired.values())
+    assert "the same 1 instances paired" in (tmp_path / "r2" / "table.md").read_text()
+
+
+def test_eval_names_a_missing_paired_report_before_it_runs(tmp_path, dataset, tiny_model):
+    proc = subprocess.run([sys.executable, "-m", "services.cli", "eval", "--data", str(dataset), "--out",
+                           str(tmp_path / "r"), "--model", str(tiny_model), "--paired-with", str(tmp_path / "nowhere")],
+                          cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert proc.returncode != 0 and "nowhere" in proc.stderr and "no such report" in proc.stderr
+    assert not (tmp_path / "r").exists()

@@ -1,0 +1,93 @@
+"""Two reports on the same scenes, compared instance by instance.
+
+The style-A and style-B test splits are rendered from one seed: the same layouts and obstacles in
+two looks. The difference of a method's detection rate between them is then a paired difference,
+and its interval is much narrower than the two rates' intervals side by side suggest: a frame whose
+obstacles are hard in one look tends to be hard in the other. The interval resamples whole frames
+(both reports' outcomes of a frame travel together), as ``tally.detection_interval`` does for one
+report.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+
+def load_report(path: str | Path) -> dict:
+    """A report's metrics.json (the folder or the file); ValueError naming the path and the problem."""
+    p = Path(path)
+    if p.is_dir():
+        p = p / "metrics.json"
+    try:
+        metrics = json.loads(p.read_text())
+    except FileNotFoundError:
+        raise ValueError(f"{p}: no such report (run lostcargo eval --out {p.parent} first)") from None
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{p}: not a JSON report ({exc})") from None
+    methods = metrics.get("methods") if isinstance(metrics, dict) else None
+    if not methods or not all("instance_hits" in m for m in methods.values()):
+        raise ValueError(f"{p}: the report has no per-instance outcomes (made by an older lostcargo eval); "
+                         "run the evaluation there again")
+    return metrics
+
+
+def _outcomes(metrics: dict, method: str) -> dict[tuple[str, int], bool]:
+    """(frame key, instance id) → found. Frames are keyed by name where the report has names for
+    all of them, else by their position."""
+    names = metrics.get("frame_names") or []
+    named = len(names) == metrics.get("frames") and all(names) and len(set(names)) == len(names)
+    key = (lambda f: names[f]) if named else str
+    return {(key(f), int(i)): bool(h) for f, i, h in metrics["methods"][method]["instance_hits"]}
+
+
+def paired_gap(here: dict, there: dict, method: str, resamples: int = 2000, seed: int = 0) -> dict | None:
+    """``method``'s detection rate in ``here`` minus that in ``there`` on the instances both hold,
+    with a 95 % interval (frames resampled); None when they share no instance.
+
+    Example: two frames, one object each; here finds both, there the first only.
+        >>> a = {"frames": 2, "frame_names": ["f0", "f1"], "methods": {"m": {"instance_hits": [[0, 1, 1], [1, 1, 1]]}}}
+        >>> b = {"frames": 2, "frame_names": ["f0", "f1"], "methods": {"m": {"instance_hits": [[0, 1, 1], [1, 1, 0]]}}}
+        >>> g = paired_gap(a, b, "m")
+        >>> g["gap"], g["found_here_only"], g["found_there_only"], g["gap_ci95"]
+        (0.5, 1, 0, [0.0, 1.0])
+    """
+    a, b = _outcomes(here, method), _outcomes(there, method)
+    common = sorted(set(a) & set(b))
+    if not common:
+        return None
+    frames = {f: i for i, f in enumerate(sorted({f for f, _ in common}))}
+    frame = np.array([frames[f] for f, _ in common], np.int64)
+    hit_a = np.array([a[k] for k in common], bool)
+    hit_b = np.array([b[k] for k in common], bool)
+    n_frames = len(frames)
+    found_a = np.bincount(frame, weights=hit_a.astype(np.float64), minlength=n_frames)
+    found_b = np.bincount(frame, weights=hit_b.astype(np.float64), minlength=n_frames)
+    total = np.bincount(frame, minlength=n_frames).astype(np.float64)
+    pick = np.random.default_rng(seed).integers(0, n_frames, (resamples, n_frames))
+    n = total[pick].sum(axis=1)
+    gaps = np.where(n > 0, (found_a[pick].sum(axis=1) - found_b[pick].sum(axis=1)) / np.maximum(n, 1), np.nan)
+    lo, hi = np.nanpercentile(gaps, [2.5, 97.5])
+    return {
+        "instances": len(common),
+        "instances_here_only": len(a) - len(common),
+        "instances_there_only": len(b) - len(common),
+        "detection_rate": float(hit_a.mean()),
+        "detection_rate_there": float(hit_b.mean()),
+        "gap": float(hit_a.mean() - hit_b.mean()),
+        "gap_ci95": [float(lo), float(hi)],
+        "found_here_only": int((hit_a & ~hit_b).sum()),
+        "found_there_only": int((hit_b & ~hit_a).sum()),
+    }
+
+
+def paired_report(here: dict, there: dict, there_name: str) -> dict:
+    """:func:`paired_gap` for every method both reports hold."""
+    methods = {m: g for m in here["methods"] if m in there["methods"]
+               if (g := paired_gap(here, there, m)) is not None}
+    return {"report": there_name, "methods": methods}
+
+
+__all__ = ["load_report", "paired_gap", "paired_report"]

@@ -34,12 +34,24 @@ def load_report(path: str | Path) -> dict:
     return metrics
 
 
-def _outcomes(metrics: dict, method: str) -> dict[tuple[str, int], bool]:
-    """(frame key, instance id) → found. Frames are keyed by name where the report has names for
-    all of them, else by their position."""
+def _names(metrics: dict) -> list[str] | None:
+    """The report's frame names, where it has a distinct one for every frame."""
     names = metrics.get("frame_names") or []
-    named = len(names) == metrics.get("frames") and all(names) and len(set(names)) == len(names)
-    key = (lambda f: names[f]) if named else str
+    ok = len(names) == metrics.get("frames") and all(names) and len(set(names)) == len(names)
+    return names if ok else None
+
+
+def pairing(here: dict, there: dict) -> str:
+    """How frames pair: by name where the reports share frame names, else by position (the two
+    styles' renders of one seed are named apart, synth_… and synthB_…, but come in the same order)."""
+    a, b = _names(here), _names(there)
+    return "name" if a and b and set(a) & set(b) else "position"
+
+
+def _outcomes(metrics: dict, method: str, by: str) -> dict[tuple[str, int], bool]:
+    """(frame key, instance id) → found."""
+    names = _names(metrics) if by == "name" else None
+    key = (lambda f: names[f]) if names else str
     return {(key(f), int(i)): bool(h) for f, i, h in metrics["methods"][method]["instance_hits"]}
 
 
@@ -54,7 +66,8 @@ def paired_gap(here: dict, there: dict, method: str, resamples: int = 2000, seed
         >>> g["gap"], g["found_here_only"], g["found_there_only"], g["gap_ci95"]
         (0.5, 1, 0, [0.0, 1.0])
     """
-    a, b = _outcomes(here, method), _outcomes(there, method)
+    by = pairing(here, there)
+    a, b = _outcomes(here, method, by), _outcomes(there, method, by)
     common = sorted(set(a) & set(b))
     if not common:
         return None
@@ -71,6 +84,7 @@ def paired_gap(here: dict, there: dict, method: str, resamples: int = 2000, seed
     gaps = np.where(n > 0, (found_a[pick].sum(axis=1) - found_b[pick].sum(axis=1)) / np.maximum(n, 1), np.nan)
     lo, hi = np.nanpercentile(gaps, [2.5, 97.5])
     return {
+        "paired_by": by,
         "instances": len(common),
         "instances_here_only": len(a) - len(common),
         "instances_there_only": len(b) - len(common),
@@ -87,7 +101,7 @@ def paired_report(here: dict, there: dict, there_name: str) -> dict:
     """:func:`paired_gap` for every method both reports hold."""
     methods = {m: g for m in here["methods"] if m in there["methods"]
                if (g := paired_gap(here, there, m)) is not None}
-    return {"report": there_name, "methods": methods}
+    return {"report": there_name, "paired_by": pairing(here, there), "methods": methods}
 
 
-__all__ = ["load_report", "paired_gap", "paired_report"]
+__all__ = ["load_report", "paired_gap", "paired_report", "pairing"]

@@ -173,7 +173,8 @@ def table_markdown(metrics: dict) -> str:
     if gaps:
         n_pairs = max(g["instances"] for g in paired["methods"].values())
         interval += (f"\nDetection rate here minus {paired['report']}, the same {n_pairs} instances paired "
-                     f"(points; 95 % interval, frames resampled in both at once): " + ", ".join(gaps) + ".\n")
+                     f"(frames by {paired['paired_by']}; points, 95 % interval, frames resampled in both at once): "
+                     + ", ".join(gaps) + ".\n")
     misses = metrics.get("misses")
     why = ""
     if misses:

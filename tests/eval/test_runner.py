@@ -159,8 +159,12 @@ def test_paired_gap_pairs_instances_of_the_same_frames(tmp_path):
     assert paired_gap(there, there, "fpht")["gap_ci95"] == [0.0, 0.0]
     here["paired_with"] = paired_report(here, there, "there")
     write_report(here, tmp_path)
-    assert ("Detection rate here minus there, the same 40 instances paired (points; 95 % interval, frames "
-            "resampled in both at once): FPHT-Stixels +25.0") in (tmp_path / "table.md").read_text()
+    assert ("Detection rate here minus there, the same 40 instances paired (frames by name; points, 95 % "
+            "interval, frames resampled in both at once): FPHT-Stixels +25.0") in (tmp_path / "table.md").read_text()
+    # another style's render of the same scenes is named apart: its frames pair by position
+    renamed = {**there, "frame_names": [f"B{n}" for n in there["frame_names"]]}
+    g2 = paired_gap(here, renamed, "fpht")
+    assert g2["paired_by"] == "position" and g2["gap"] == 0.25 and g2["instances_there_only"] == 2
     assert load_report(tmp_path)["methods"]["fpht"]["instance_hits"][:2] == [[0, 2001, 1], [0, 2002, 1]]
     (tmp_path / "metrics.json").write_text("{")
     with pytest.raises(ValueError, match="not a JSON report"):

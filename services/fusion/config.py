@@ -21,13 +21,14 @@ class FusionConfig(BaseModel):
                             "FPHT one that covers less than half obstacle)")
     # eqs. 1-2
     p_prior: float = Field(0.5, gt=0.0, lt=1.0, description="p_UOpr, prior probability of an obstacle stixel")
-    p_thresh: float = Field(0.05, ge=0.0, le=1.0,
-                            description="fused confidence a stixel must reach to be reported. With UON stixels from "
-                                        "p >= 0.8 Fusion-Prob is flat on data/tune2048 from 0.05 to 0.20 (61.9 % at "
-                                        "0.47 ... 0.35 FP per frame); out of style (data/valB2048) 0.05 keeps 59.1 % "
-                                        "at 0.17 and 0.10 or more loses an instance (54.5 %): 0.05. The paper's 0.7 "
-                                        "is PAPER_FUSION's (lostcargo eval --p-thresh, threshold_sweep in "
-                                        "metrics.json)")
+    p_thresh: float = Field(0.30, ge=0.0, le=1.0,
+                            description="fused confidence a stixel must reach to be reported: the largest Fusion-Prob "
+                                        "detection with at most 0.5 false positives per frame in each group of "
+                                        "held-out sets (style A in the training palette, style A in the test "
+                                        "palette, style B): 0.30 (186 of 301 instances; 0.05 found 194 but at 0.59 "
+                                        "FP per frame on the test-palette style-A frames). The paper's 0.7 is "
+                                        "PAPER_FUSION's (lostcargo eval --p-thresh, threshold_sweep in metrics.json; "
+                                        "README, tuning table)")
     uon_cue: Literal["nonfree", "obstacle"] = Field(
         "nonfree", description="eq. 3: nonfree = p(obstacle) + p(background) (the paper); obstacle = p(obstacle) "
                                "alone, so what UON calls background counts against an obstacle")

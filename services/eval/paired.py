@@ -16,8 +16,9 @@ from pathlib import Path
 import numpy as np
 
 
-def load_report(path: str | Path) -> dict:
-    """A report's metrics.json (the folder or the file); ValueError naming the path and the problem."""
+def load_report(path: str | Path, per_instance: bool = True) -> dict:
+    """A report's metrics.json (the folder or the file); ValueError naming the path and the problem.
+    ``per_instance``: the report must hold every instance's outcome (what pairing needs)."""
     p = Path(path)
     if p.is_dir():
         p = p / "metrics.json"
@@ -28,7 +29,9 @@ def load_report(path: str | Path) -> dict:
     except json.JSONDecodeError as exc:
         raise ValueError(f"{p}: not a JSON report ({exc})") from None
     methods = metrics.get("methods") if isinstance(metrics, dict) else None
-    if not methods or not all("instance_hits" in m for m in methods.values()):
+    if not methods:
+        raise ValueError(f"{p}: not a lostcargo eval report (no methods)")
+    if per_instance and not all("instance_hits" in m for m in methods.values()):
         raise ValueError(f"{p}: the report has no per-instance outcomes (made by an older lostcargo eval); "
                          "run the evaluation there again")
     return metrics

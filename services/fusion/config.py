@@ -21,17 +21,21 @@ class FusionConfig(BaseModel):
                             "FPHT one that covers less than half obstacle)")
     # eqs. 1-2
     p_prior: float = Field(0.5, gt=0.0, lt=1.0, description="p_UOpr, prior probability of an obstacle stixel")
-    p_thresh: float = Field(0.30, ge=0.0, le=1.0,
+    p_thresh: float = Field(0.05, ge=0.0, le=1.0,
                             description="fused confidence a stixel must reach to be reported: the largest Fusion-Prob "
                                         "detection with at most 0.5 false positives per frame in each group of "
                                         "held-out sets (style A in the training palette, style A in the test "
-                                        "palette, style B): 0.30 (186 of 301 instances; 0.05 found 194 but at 0.59 "
-                                        "FP per frame on the test-palette style-A frames). The paper's 0.7 is "
+                                        "palette, style B; python -m services.fusion.working_point): with the "
+                                        "obstacle cue 0.05 (186 of 301 instances at 52 false positives in 192 "
+                                        "frames; the paper's cue picked 0.30, 186 at 60). The paper's 0.7 is "
                                         "PAPER_FUSION's (lostcargo eval --p-thresh, threshold_sweep in metrics.json; "
                                         "README, tuning table)")
     uon_cue: Literal["nonfree", "obstacle"] = Field(
-        "nonfree", description="eq. 3: nonfree = p(obstacle) + p(background) (the paper); obstacle = p(obstacle) "
-                               "alone, so what UON calls background counts against an obstacle")
+        "obstacle", description="eq. 3: nonfree = p(obstacle) + p(background) (the paper, PAPER_FUSION); obstacle = "
+                                "p(obstacle) alone, so what UON calls background (kerbs, walls, car bodies) counts "
+                                "against an obstacle. Chosen with p_thresh by the grouped rule: the same 186 "
+                                "held-out instances at 52 false positives instead of 60, and fewer at every lower "
+                                "false-positive count of the sweep")
     # eq. 4 and the clustering prior multiplied onto it
     p_fpht_missing: float = Field(0.3, gt=0.0, lt=1.0,
                                   description="p(S_FPHT) where no FPHT stixel exists: FPHT tested the patch and "

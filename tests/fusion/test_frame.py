@@ -50,9 +50,11 @@ class TestFuseParts:
         assert out.u.tolist() == [20] and out.width.tolist() == [8]  # input pixels, FPHT geometry
         assert (out.v_top.tolist(), out.v_bottom.tolist()) == ([40], [59])
         assert out.channels.tolist() == [m.CHANNEL_UON | m.CHANNEL_FPHT]
-        assert out.p_uon[0] == pytest.approx(0.95, abs=0.01)
+        assert out.p_uon[0] == pytest.approx(0.90, abs=0.01)  # the default cue: p(obstacle) alone
         assert out.p_disp[0] == pytest.approx(1 / (1 + np.exp(-0.5)), abs=1e-3)
         assert out.confidence[0] >= 0.7
+        paper_cue = fuse(messages(), [], FusionConfig(uon_cue="nonfree")).message  # eq. 3: + p(background)
+        assert paper_cue.p_uon[0] == pytest.approx(0.95, abs=0.01)
 
     def test_a_tentative_fpht_stixel_is_reported_only_where_uon_sees_an_obstacle(self):
         """Two tentative FPHT stixels (weaker evidence than FPHT's own rules) with no UON stixel on
@@ -112,7 +114,7 @@ class TestFuseParts:
         out = fuse(parts, ["disparity"], cfg).message
         assert out.missing == ["stereo.disparity"]
         assert out.p_disp.tolist() == [0.5, 0.5]
-        assert out.p_uon[0] == pytest.approx(0.95, abs=0.01) and out.p_uon[1] == pytest.approx(0.0)
+        assert out.p_uon[0] == pytest.approx(0.90, abs=0.01) and out.p_uon[1] == pytest.approx(0.0)
 
     def test_missing_heat_map_makes_the_uon_cue_neutral(self):
         parts = messages()

@@ -8,8 +8,10 @@ from pydantic import BaseModel, ConfigDict, Field
 
 
 class FusionConfig(BaseModel):
-    """Defaults: the paper's constants except p_fpht_missing and the point prior, which were chosen
-    with FPHT's γ on held-out renders by ``python -m services.fusion.tune`` (README, Table I)."""
+    """Defaults: the paper's constants except where PAPER_FUSION lists another value: p_fpht_missing
+    and the point prior, chosen with FPHT's γ on held-out renders by ``python -m services.fusion.tune``;
+    UON's cue and p_thresh, chosen by ``python -m services.fusion.working_point`` on held-out reports
+    grouped by look; the tentative tier (README, Table I and the tuning table)."""
 
     model_config = ConfigDict(extra="forbid")
 

@@ -286,7 +286,10 @@ def fuse_prob(uon: dict, fpht: dict, probs: np.ndarray | None, disparity: np.nda
         >>> uon = make_columns(1, u=[10], width=[4], v_top=[20], v_bottom=[29])
         >>> probs = np.zeros((3, 40, 100), np.float32); probs[0] = 1.0; probs[:, 20:30, 10:14] = np.reshape([0.2, 0.7, 0.1], (3, 1, 1))
         >>> disp = np.zeros((40, 100), np.float32); disp[20:30, 10:14] = 8.0
-        >>> out = fuse_prob(uon, make_columns(0), probs, disp, cam)
+        >>> out = fuse_prob(uon, make_columns(0), probs, disp, cam)  # the default cue: p(obstacle)
+        >>> [round(float(out[k][0]), 3) for k in ("p_uon", "p_fpht", "p_disp", "confidence")]
+        [0.7, 0.3, 0.622, 0.622]
+        >>> out = fuse_prob(uon, make_columns(0), probs, disp, cam, FusionConfig(uon_cue="nonfree"))  # eq. 3
         >>> [round(float(out[k][0]), 3) for k in ("p_uon", "p_fpht", "p_disp", "confidence")]
         [0.8, 0.3, 0.622, 0.739]
     """

@@ -23,15 +23,16 @@ class FusionConfig(BaseModel):
                             "FPHT one that covers less than half obstacle)")
     # eqs. 1-2
     p_prior: float = Field(0.5, gt=0.0, lt=1.0, description="p_UOpr, prior probability of an obstacle stixel")
-    p_thresh: float = Field(0.05, ge=0.0, le=1.0,
+    p_thresh: float = Field(0.15, ge=0.0, le=1.0,
                             description="fused confidence a stixel must reach to be reported: the largest Fusion-Prob "
                                         "detection with at most 0.5 false positives per frame in each group of "
                                         "held-out sets (style A in the training palette, style A in the test "
                                         "palette, style B; python -m services.fusion.working_point): with the "
-                                        "obstacle cue 0.05 (186 of 301 instances at 52 false positives in 192 "
-                                        "frames; the paper's cue picked 0.30, 186 at 60). The paper's 0.7 is "
-                                        "PAPER_FUSION's (lostcargo eval --p-thresh, threshold_sweep in metrics.json; "
-                                        "README, tuning table)")
+                                        "obstacle cue and the shrinking prior 0.15 (189 of 301 instances at 52 false "
+                                        "positives in 192 frames; obstacle cue with the multiplying prior: 0.05, 186 "
+                                        "at 52; the paper's cue: 0.30, 186 at 60). The paper's 0.7 is PAPER_FUSION's "
+                                        "(lostcargo eval --p-thresh, threshold_sweep in metrics.json; README, tuning "
+                                        "table)")
     uon_cue: Literal["nonfree", "obstacle"] = Field(
         "obstacle", description="eq. 3: nonfree = p(obstacle) + p(background) (the paper, PAPER_FUSION); obstacle = "
                                 "p(obstacle) alone, so what UON calls background (kerbs, walls, car bodies) counts "
@@ -44,8 +45,11 @@ class FusionConfig(BaseModel):
                                               "found no obstacle (0.3 tuned with services.fusion.tune; the paper "
                                               "leaves it open, PAPER_FUSION reads it as neutral 0.5)")
     fpht_prior_mode: Literal["multiply", "shrink"] = Field(
-        "multiply", description="multiply: p = eq.4 · prior (the paper); shrink: p = 0.5 + (eq.4 - 0.5) · prior, "
-                                "a weak cluster then counts as no evidence instead of evidence of free space")
+        "shrink", description="multiply: p = eq.4 · prior (the paper, PAPER_FUSION); shrink: p = 0.5 + (eq.4 - 0.5) "
+                              "· prior, a weak or short cluster then counts as no evidence instead of evidence of "
+                              "free space (with multiply a 10 cm stixel of llr -80 had p 0.47 and UON's free space "
+                              "vetoed it). Chosen with p_thresh by the grouped rule: 189 held-out instances "
+                              "against 186 at the same 52 false positives")
     # the paper's 10 points were for its grid; our FPHT stixels from true obstacles have a median of
     # 4 points at 2048 px, so the point prior only discounts single points (tuned, services.fusion.tune)
     prior_points_turn: float = Field(0.0, ge=0.0, description="point count where the FPHT prior is 0.5")

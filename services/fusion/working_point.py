@@ -55,8 +55,9 @@ def sweep_by_group(groups: dict[str, list[dict]]) -> list[dict]:
 
 
 def pick(rows: list[dict], fp_max: float) -> dict | None:
-    """The row with the most detections whose every group stays at or below ``fp_max`` FP per frame
-    (the lowest threshold among ties: it reports more); None when no threshold qualifies.
+    """The row with the most detections whose every group stays at or below ``fp_max`` FP per frame;
+    among ties the one with the fewest false positives, then the lowest threshold. None when no
+    threshold qualifies.
 
     Example: two groups; the lenient one alone would allow 0.1, the strict one needs 0.5.
         >>> g = lambda d, fp: {"detected": d, "fp_per_frame": fp}
@@ -66,7 +67,10 @@ def pick(rows: list[dict], fp_max: float) -> dict | None:
         0.5
     """
     ok = [r for r in rows if all(g["fp_per_frame"] <= fp_max for g in r["groups"].values())]
-    return max(ok, key=lambda r: (r["detected"], -r["p_thresh"])) if ok else None
+    def false_positives(r):
+        return sum(g.get("false_positives", g["fp_per_frame"]) for g in r["groups"].values())
+
+    return max(ok, key=lambda r: (r["detected"], -false_positives(r), -r["p_thresh"])) if ok else None
 
 
 def _group(text: str) -> tuple[str, list[str]]:

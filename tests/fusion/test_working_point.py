@@ -30,6 +30,11 @@ def test_the_strict_group_decides(tmp_path, capsys):
                                            "fp_per_frame": 0.6}
     assert pick(rows, 0.5)["p_thresh"] == 0.3 and pick(rows, 0.5)["detected"] == 21
     assert pick(rows, 0.05) is None
+    # equal detections: the threshold with fewer false positives, whatever its order
+    tie = [{**rows[1], "p_thresh": 0.2}, {**rows[1], "p_thresh": 0.3,
+                                           "groups": {**rows[1]["groups"], "strict": {**rows[1]["groups"]["strict"],
+                                                                                      "false_positives": 1}}}]
+    assert pick(tie, 0.5)["p_thresh"] == 0.3
     out = tmp_path / "pick.json"
     rc = main(["--group", f"lenient={lenient}", "--group", f"strict={strict[0]},{strict[1]}", "--out", str(out)])
     assert rc == 0 and json.loads(out.read_text())["pick"]["p_thresh"] == 0.3

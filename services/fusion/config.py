@@ -47,7 +47,7 @@ class FusionConfig(BaseModel):
     fpht_prior_mode: Literal["multiply", "shrink"] = Field(
         "shrink", description="multiply: p = eq.4 · prior (the paper, PAPER_FUSION); shrink: p = 0.5 + (eq.4 - 0.5) "
                               "· prior, a weak or short cluster then counts as no evidence instead of evidence of "
-                              "free space (with multiply a 10 cm stixel of llr -80 had p 0.47 and UON's free space "
+                              "free space (with multiply an 11 cm stixel of llr -94 had p 0.47 and UON's free space "
                               "vetoed it). Chosen with p_thresh by the grouped rule: 189 held-out instances "
                               "against 186 at the same 52 false positives")
     # the paper's 10 points were for its grid; our FPHT stixels from true obstacles have a median of

@@ -4,8 +4,8 @@ The style-A and style-B test splits are rendered from one seed: the same layouts
 two looks. The difference of a method's detection rate between them is then a paired difference,
 and its interval is much narrower than the two rates' intervals side by side suggest: a frame whose
 obstacles are hard in one look tends to be hard in the other. The interval resamples whole frames
-(both reports' outcomes of a frame travel together), as ``tally.detection_interval`` does for one
-report.
+(both reports' outcomes of a frame travel together) with ``tally.frame_resamples``, as the
+interval of one report's rate does.
 """
 
 from __future__ import annotations
@@ -14,6 +14,8 @@ import json
 from pathlib import Path
 
 import numpy as np
+
+from services.eval.tally import frame_resamples
 
 
 def load_report(path: str | Path, per_instance: bool = True) -> dict:
@@ -78,14 +80,8 @@ def paired_gap(here: dict, there: dict, method: str, resamples: int = 2000, seed
     frame = np.array([frames[f] for f, _ in common], np.int64)
     hit_a = np.array([a[k] for k in common], bool)
     hit_b = np.array([b[k] for k in common], bool)
-    n_frames = len(frames)
-    found_a = np.bincount(frame, weights=hit_a.astype(np.float64), minlength=n_frames)
-    found_b = np.bincount(frame, weights=hit_b.astype(np.float64), minlength=n_frames)
-    total = np.bincount(frame, minlength=n_frames).astype(np.float64)
-    pick = np.random.default_rng(seed).integers(0, n_frames, (resamples, n_frames))
-    n = total[pick].sum(axis=1)
-    gaps = np.where(n > 0, (found_a[pick].sum(axis=1) - found_b[pick].sum(axis=1)) / np.maximum(n, 1), np.nan)
-    lo, hi = np.nanpercentile(gaps, [2.5, 97.5])
+    n, (found_a, found_b) = frame_resamples(frame, len(frames), hit_a, hit_b, resamples=resamples, seed=seed)
+    lo, hi = np.nanpercentile(np.where(n > 0, (found_a - found_b) / np.maximum(n, 1), np.nan), [2.5, 97.5])
     return {
         "paired_by": by,
         "instances": len(common),

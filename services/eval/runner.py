@@ -162,12 +162,15 @@ def table_markdown(metrics: dict) -> str:
     if px and px.get("ap") is not None:
         pixel = (f"\nPixel level (UON p(obstacle), free space ∪ obstacle pixels): AP {100 * px['ap']:.1f} %, "
                  f"FPR at 95 % TPR {100 * px['fpr_at_95_tpr']:.1f} %.\n")
-    spans = [f"{METHOD_INFO[n][0] if n in METHOD_INFO else n} {100 * ci[0]:.0f}–{100 * ci[1]:.0f}"
+    def display_name(name: str) -> str:
+        return METHOD_INFO[name][0] if name in METHOD_INFO else name
+
+    spans = [f"{display_name(n)} {100 * ci[0]:.0f}–{100 * ci[1]:.0f}"
              for n in order if (ci := metrics["methods"][n].get("detection_rate_ci95"))]
     interval = ("\n95 % intervals of the detection rates, frames resampled (bootstrap): " + ", ".join(spans) + " %.\n"
                 if spans else "")
     paired = metrics.get("paired_with")
-    gaps = [f"{METHOD_INFO[n][0] if n in METHOD_INFO else n} {100 * g['gap']:+.1f} "
+    gaps = [f"{display_name(n)} {100 * g['gap']:+.1f} "
             f"({100 * g['gap_ci95'][0]:+.0f} to {100 * g['gap_ci95'][1]:+.0f})"
             for n in order if paired and (g := paired["methods"].get(n))]
     if gaps:

@@ -64,10 +64,21 @@ def _json_float(x: float):
     return None if not np.isfinite(x) else float(x)
 
 
+def frame_resamples(frame: np.ndarray, frames: int, *values: np.ndarray, resamples: int = 2000,
+                    seed: int = 0) -> tuple[np.ndarray, list[np.ndarray]]:
+    """Whole frames drawn with replacement, ``resamples`` times ``frames`` of them: per draw the number
+    of objects and, per ``values`` array (one entry per object), its sum over the drawn objects.
+    ``frame``: each object's frame index. Objects of one frame share its scene, so they travel together."""
+    pick = np.random.default_rng(seed).integers(0, frames, (resamples, frames))
+    total = np.bincount(frame, minlength=frames).astype(np.float64)[pick].sum(axis=1)
+    sums = [np.bincount(frame, weights=np.asarray(v, np.float64), minlength=frames)[pick].sum(axis=1) for v in values]
+    return total, sums
+
+
 def detection_interval(hits: np.ndarray, frame: np.ndarray, frames: int, resamples: int = 2000,
                        seed: int = 0) -> list[float] | None:
-    """95 % interval of the detection rate, resampling whole frames with replacement (objects of one
-    frame share its scene, so they are not independent draws); None without objects.
+    """95 % interval of the detection rate, resampling whole frames (:func:`frame_resamples`); None
+    without objects.
 
     Example: 2 of 4 objects found, two frames: the rate of one frame or the other or both.
         >>> detection_interval(np.array([1, 1, 0, 0], bool), np.array([0, 0, 1, 1]), 2)
@@ -75,12 +86,8 @@ def detection_interval(hits: np.ndarray, frame: np.ndarray, frames: int, resampl
     """
     if hits.size == 0 or frames == 0:
         return None
-    found = np.bincount(frame, weights=hits.astype(np.float64), minlength=frames)
-    total = np.bincount(frame, minlength=frames).astype(np.float64)
-    pick = np.random.default_rng(seed).integers(0, frames, (resamples, frames))
-    n = total[pick].sum(axis=1)
-    rates = np.where(n > 0, found[pick].sum(axis=1) / np.maximum(n, 1), np.nan)
-    lo, hi = np.nanpercentile(rates, [2.5, 97.5])
+    n, (found,) = frame_resamples(frame, frames, hits, resamples=resamples, seed=seed)
+    lo, hi = np.nanpercentile(np.where(n > 0, found / np.maximum(n, 1), np.nan), [2.5, 97.5])
     return [float(lo), float(hi)]
 
 

@@ -60,15 +60,15 @@ def pick(rows: list[dict], fp_max: float) -> dict | None:
     threshold qualifies.
 
     Example: two groups; the lenient one alone would allow 0.1, the strict one needs 0.5.
-        >>> g = lambda d, fp: {"detected": d, "fp_per_frame": fp}
-        >>> rows = [{"p_thresh": 0.1, "detected": 9, "groups": {"a": g(5, 0.2), "b": g(4, 0.8)}},
-        ...         {"p_thresh": 0.5, "detected": 7, "groups": {"a": g(4, 0.1), "b": g(3, 0.4)}}]
+        >>> g = lambda d, fp: {"detected": d, "false_positives": fp, "fp_per_frame": fp / 10}
+        >>> rows = [{"p_thresh": 0.1, "detected": 9, "groups": {"a": g(5, 2), "b": g(4, 8)}},
+        ...         {"p_thresh": 0.5, "detected": 7, "groups": {"a": g(4, 1), "b": g(3, 4)}}]
         >>> pick(rows, 0.5)["p_thresh"]
         0.5
     """
     ok = [r for r in rows if all(g["fp_per_frame"] <= fp_max for g in r["groups"].values())]
     def false_positives(r):
-        return sum(g.get("false_positives", g["fp_per_frame"]) for g in r["groups"].values())
+        return sum(g["false_positives"] for g in r["groups"].values())
 
     return max(ok, key=lambda r: (r["detected"], -false_positives(r), -r["p_thresh"])) if ok else None
 

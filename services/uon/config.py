@@ -20,11 +20,11 @@ INT8_MODEL = "models/uon_int8.onnx"
 DEFAULT_MODEL = INT8_MODEL
 KNOWN_PROVIDERS = ("CUDAExecutionProvider", "CPUExecutionProvider")
 # The paper's rule for UON stixels (§III-A, Algorithm 1): 8 px stixels, a row is obstacle where the
-# median of its pixels is, no cut on length or confidence, no geometric check. The pure function,
+# median of its pixels is, no cut on length, confidence or disparity, no geometric check. The pure function,
 # training's validation and the quick evaluation default to it; UonConfig's defaults are the settings
 # tuned for the service.
 PAPER_STIXELS = {"stixel_width": 8, "obstacle_fraction": 0.5, "min_rows": 1, "min_confidence": 0.0,
-                 "verify_min_t": None}
+                 "verify_min_t": None, "upright_penalty_px2": None}
 
 
 def resolve_model_path(path: str | pathlib.Path) -> pathlib.Path:
@@ -77,6 +77,13 @@ class UonConfig(BaseModel):
                                               "0.7,0.8,0.9): data/tune2048 54.0 -> 61.9 %, data/tune2048b 53.3 -> "
                                               "56.7 %, style B the same detection at fewer false positives (0.7 "
                                               "was chosen before FPHT read colour; models/MODEL_CARD.md)")
+    upright_penalty_px2: float | None = Field(
+        4.0, ge=0.0, le=1e6,
+        description="cut each UON stixel's rows to the part whose disparity stands upright (services/uon/"
+                    "upright_rows.py), λ px² of squared row-disparity residual per side cut off; None = the "
+                    "network's label runs as they are (the paper). On the eight held-out sets (192 frames, 301 "
+                    "instances): UON-Stixels 73 found at 14 false positives without, 80 / 14 at λ 1, 79 / 11 at 4, "
+                    "77 / 12 at 16; Fusion-Prob 189 / 52 without, 189 / 50 at 4 (models/MODEL_CARD.md)")
     verify_min_t: float | None = Field(
         2.0, description="UON stixels whose box does not fit an upright plane clearly better than the road plane "
                          "on the image intensities (T <= this) are dropped (services/uon/verify.py; None = no "

@@ -159,7 +159,7 @@ def stixels_on_grid(probs: np.ndarray, disparity: np.ndarray | None, camera: Cam
     s = probs.shape[2] / cfg.input_width
     return uon_stixels(argmax3(probs), disparity, camera, grid_stixel_width(cfg, probs.shape[2]), probs,
                        obstacle_fraction=cfg.obstacle_fraction, min_rows=max(1, int(round(cfg.min_rows * s))),
-                       min_confidence=cfg.min_confidence)
+                       min_confidence=cfg.min_confidence, upright_penalty_px2=cfg.upright_penalty_px2)
 
 
 def check_stixels(cols: dict, left: np.ndarray, right: np.ndarray, camera: CameraModel,

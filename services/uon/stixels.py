@@ -5,7 +5,9 @@
    obstacle, i.e. when at least ``obstacle_fraction`` (0.5 = the median) of them are obstacle.
 2. A stixel starts wherever the aligned obstacle label occurs and grows vertically until the label
    changes; a column with two separate obstacle runs yields two stixels.
-3. Its 3-D position comes from the mean of the valid disparities (> 0) inside the stixel box.
+3. With a disparity and ``upright_penalty_px2``, its rows are cut to the part that stands upright
+   (:mod:`services.uon.upright_rows`): the network's blob often runs up the road behind an obstacle.
+4. Its 3-D position comes from the mean of the valid disparities (> 0) inside the stixel box.
 
 One pass over the image reduces it to (H, n_columns) obstacle counts (the argmax is one compiled
 pass); the stixels' confidences and disparities are then summed over their own boxes only.
@@ -17,10 +19,11 @@ import numba
 import numpy as np
 
 from proto.messages import CHANNEL_UON, CameraModel
-from services.common.geometry import depth_m, metric_height_m
+from services.common.geometry import depth_m, metric_height_m, road_slant
 from services.common.stixels import make_columns, select
 from services.uon.config import PAPER_STIXELS
 from services.uon.labels import BACKGROUND, OBSTACLE
+from services.uon.upright_rows import upright_rows
 
 
 def _band_view(img: np.ndarray, sw: int, ncols: int) -> np.ndarray:
@@ -221,7 +224,8 @@ def uon_stixels(argmax: np.ndarray, disparity: np.ndarray | None, camera: Camera
                 stixel_width: int = PAPER_STIXELS["stixel_width"], probs: np.ndarray | None = None, *,
                 obstacle_fraction: float = PAPER_STIXELS["obstacle_fraction"],
                 min_rows: int = PAPER_STIXELS["min_rows"],
-                min_confidence: float = PAPER_STIXELS["min_confidence"]) -> dict[str, np.ndarray]:
+                min_confidence: float = PAPER_STIXELS["min_confidence"],
+                upright_penalty_px2: float | None = None) -> dict[str, np.ndarray]:
     """UON stixel columns on the grid of ``argmax``.
 
     Args:
@@ -236,6 +240,9 @@ def uon_stixels(argmax: np.ndarray, disparity: np.ndarray | None, camera: Camera
         min_rows: shortest stixel kept, in rows.
         min_confidence: stixels whose ``confidence`` (below) is lower are dropped (0 keeps all,
             as the paper's argmax-only rule does).
+        upright_penalty_px2: with a disparity, each stixel's rows are cut to its upright part,
+            λ px² per side cut off (:func:`services.uon.upright_rows.upright_rows`); None = the
+            label runs as they are (the paper).
 
     Returns:
         stixel columns (:func:`services.common.stixels.make_columns`), pixel fields on this grid,
@@ -254,6 +261,10 @@ def uon_stixels(argmax: np.ndarray, disparity: np.ndarray | None, camera: Camera
     n = len(col)
     if n == 0:
         return make_columns(0)
+    if upright_penalty_px2 is not None and disparity is not None:
+        u0 = col * sw
+        v0, v1 = upright_rows(disparity, v0, v1, u0, np.minimum(u0 + sw, argmax.shape[1]), road_slant(camera),
+                              min_rows, upright_penalty_px2)
 
     area = (v1 - v0) * widths[col]
     c_obst = _row_cumsum(band_obst)

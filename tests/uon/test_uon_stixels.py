@@ -158,3 +158,49 @@ def test_argmax3_is_numpys_argmax_ties_included(dtype):
     assert np.array_equal(argmax3(strided), strided.argmax(axis=0))
     with pytest.raises(ValueError, match="3, H, W"):
         argmax3(probs[:2])
+
+
+class TestUprightRows:
+    """The network's blob runs up the road behind a low obstacle; the disparity cuts it back to the
+    obstacle's own rows (services/uon/upright_rows.py). Flat road of the 2048 px camera at 1024 px."""
+
+    from services.common.geometry import LAF_CAMERA_2048 as _CAM2048
+    CAM = _CAM2048.scaled(1024)
+
+    def scene(self, distance_m: float, height_px: int, blob_above_px: int, noise_px: float = 0.0, seed: int = 0):
+        """(argmax, disparity, foot row): a box ``height_px`` tall at ``distance_m`` on the flat road,
+        columns 400..415, labelled obstacle ``blob_above_px`` rows higher than it is."""
+        from services.common.geometry import disparity_px, horizon_row, road_disparity
+
+        h, w = self.CAM.height, self.CAM.width
+        rows = np.arange(h, dtype=np.float64)
+        disp = np.where(rows > horizon_row(self.CAM) + 1, road_disparity(rows, self.CAM), 0.0)
+        disp = np.repeat(disp[:, None], w, axis=1).astype(np.float32)
+        d_box = float(disparity_px(distance_m, self.CAM))
+        foot = int(np.argmin(np.abs(disp[:, 0] - d_box)))
+        disp[foot - height_px + 1:foot + 1, 400:416] = d_box
+        if noise_px:
+            disp += np.random.default_rng(seed).normal(0.0, noise_px, disp.shape).astype(np.float32)
+        argmax = np.where(rows[:, None] > horizon_row(self.CAM), FREE, BACKGROUND).astype(np.uint8).repeat(w, 1)
+        argmax[foot - height_px - blob_above_px + 1:foot + 1, 400:416] = OBSTACLE
+        return argmax, disp, foot
+
+    @pytest.mark.parametrize("distance_m, height_px", [(10.0, 12), (20.0, 6), (40.0, 4)])
+    def test_blob_running_up_the_road_is_cut_to_the_obstacle(self, distance_m, height_px):
+        argmax, disp, foot = self.scene(distance_m, height_px, blob_above_px=3 * height_px, noise_px=0.1)
+        as_labelled = uon_stixels(argmax, disp, self.CAM, 8)
+        assert set(as_labelled["v_top"].tolist()) == {foot - 4 * height_px + 1}
+        cut = uon_stixels(argmax, disp, self.CAM, 8, upright_penalty_px2=4.0)
+        assert len(cut["u"]) == 2 and (cut["v_bottom"] == foot).all()
+        assert np.abs(cut["v_top"] - (foot - height_px + 1)).max() <= 1
+        assert cut["distance_m"] == pytest.approx([distance_m] * 2, rel=0.05)
+
+    def test_an_obstacle_labelled_exactly_keeps_its_rows(self):
+        argmax, disp, foot = self.scene(15.0, 30, blob_above_px=0, noise_px=0.3)
+        cut = uon_stixels(argmax, disp, self.CAM, 8, upright_penalty_px2=4.0)
+        assert (cut["v_top"] == foot - 29).all() and (cut["v_bottom"] == foot).all()
+
+    def test_without_a_disparity_nothing_is_cut(self):
+        argmax, _, foot = self.scene(10.0, 12, blob_above_px=36)
+        cols = uon_stixels(argmax, None, None, 8, upright_penalty_px2=4.0)
+        assert set(cols["v_top"].tolist()) == {foot - 47}

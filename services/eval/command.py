@@ -228,7 +228,7 @@ def run(args: argparse.Namespace) -> int:
     if evaluation.skipped:
         print(f"{evaluation.skipped} recorded camera frame(s) had no fused output and are not scored",
               file=sys.stderr)
-    files = write_report(metrics, pathlib.Path(args.out), sheet)
+    files = write_report(metrics, pathlib.Path(args.out), sheet, evaluation.candidates)
     for name in methods:
         s = metrics["methods"][name]
         print(f"{name:18s} detection {100 * s['detection_rate']:5.1f} %  FP/frame {s['fp_per_frame']:.3f}  "

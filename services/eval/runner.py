@@ -15,6 +15,8 @@ from typing import Callable, Iterable
 import cv2
 import numpy as np
 
+from services.eval.candidates import CandidateLog
+from services.eval.candidates import FILE as CANDIDATES_FILE
 from services.eval.metric import FrameTruth, MetricConfig, ignore_band_px
 from services.eval.misses import MissSheet, contact_sheet
 from services.eval.pixel import PixelTally
@@ -79,6 +81,7 @@ class Evaluation:
         self.thresholds = tuple(thresholds)
         self.tallies = {m: MethodTally() for m in self.methods}
         self.sweep = ThresholdSweep()
+        self.candidates = CandidateLog()
         self.pixel = PixelTally()
         self.fpht_prior = FphtPriorTally()
         self.frames = 0
@@ -105,6 +108,7 @@ class Evaluation:
         if result.candidates is not None:
             cand_match = truth.match(result.candidates)
             self.sweep.add(cand_match, result.candidates["confidence"], objects)
+            self.candidates.add(self.frames - 1, result.candidates, cand_match, objects)
         if result.obstacle_score is not None:
             self.pixel.add(result.obstacle_score, labels)
         for k, v in (result.timings_ms or {}).items():
@@ -254,16 +258,22 @@ def write_sheet(sheet: MissSheet, out: Path) -> dict[str, Path]:
 
 # what a report holds only when its methods give it (the miss sheet needs UON, FPHT and Fusion-Prob;
 # a contact sheet needs a miss or a false positive to show; Fig. 6 the Fusion-Prob sweep)
-OPTIONAL_REPORT_FILES = ("misses.json", "misses_sheet.png", "false_positives_sheet.png", "fig6_detection_rate_vs_fp.png")
+# (and candidates.npz the Fusion-Prob candidates)
+OPTIONAL_REPORT_FILES = ("misses.json", "misses_sheet.png", "false_positives_sheet.png", "fig6_detection_rate_vs_fp.png",
+                         CANDIDATES_FILE)
 
 
-def write_report(metrics: dict, out: Path, sheet: MissSheet | None = None) -> dict[str, Path]:
+def write_report(metrics: dict, out: Path, sheet: MissSheet | None = None,
+                 candidates: CandidateLog | None = None) -> dict[str, Path]:
     """The report's files in ``out``; an optional file this report does not hold is removed, so
-    that a folder reused for another run never shows the earlier run's sheets as this one's."""
+    that a folder reused for another run never shows the earlier run's sheets as this one's.
+    ``candidates``: the Fusion-Prob candidates' cues (services/eval/candidates.py), when there are any."""
     out.mkdir(parents=True, exist_ok=True)
     files = {"metrics": out / "metrics.json", "table": out / "table.md"}
     if sheet is not None:
         files.update(write_sheet(sheet, out))
+    if candidates is not None and candidates.frames:
+        files["candidates"] = candidates.save(out / CANDIDATES_FILE)
     files["metrics"].write_text(json.dumps(metrics, indent=2, allow_nan=False, default=_json_default) + "\n")
     files["table"].write_text(table_markdown(metrics))
     for p in write_plots(metrics, out):

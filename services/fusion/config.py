@@ -29,16 +29,26 @@ class FusionConfig(BaseModel):
                                         "held-out sets (style A in the training palette, style A in the test "
                                         "palette, style B; python -m services.fusion.working_point): with the "
                                         "obstacle cue and the shrinking prior 0.15 (189 of 301 instances at 52 false "
-                                        "positives in 192 frames; obstacle cue with the multiplying prior: 0.05, 186 "
-                                        "at 52; the paper's cue: 0.30, 186 at 60). The paper's 0.7 is PAPER_FUSION's "
-                                        "(lostcargo eval --p-thresh, threshold_sweep in metrics.json; README, tuning "
-                                        "table)")
+                                        "positives in 192 frames, 50 since UON's stixels are cut to their upright "
+                                        "rows; obstacle cue with the multiplying prior: 0.05, 186 at 52; the paper's "
+                                        "cue: 0.30, 186 at 60). The paper's 0.7 is PAPER_FUSION's (lostcargo eval "
+                                        "--p-thresh, threshold_sweep in metrics.json; README, tuning table)")
     uon_cue: Literal["nonfree", "obstacle"] = Field(
         "obstacle", description="eq. 3: nonfree = p(obstacle) + p(background) (the paper, PAPER_FUSION); obstacle = "
                                 "p(obstacle) alone, so what UON calls background (kerbs, walls, car bodies) counts "
                                 "against an obstacle. Chosen with p_thresh by the grouped rule: the same 186 "
                                 "held-out instances at 52 false positives instead of 60, and fewer at every lower "
                                 "false-positive count of the sweep")
+    # weights of the cues' log-odds in eqs. 1-2; 1, 1, 1 is the paper's product of independent cues. Searched
+    # over 168 triples on the held-out reports' candidates (working_point --weights; README, tuning table): the
+    # grouped rule picks UON 0.1, FPHT 1.5, disparity 0.5 at p_thresh 0.55 (196 of 301 at 58 false positives;
+    # chosen on two looks and scored on the third, each in turn, 195 at 63 against 192 at 68), but only by
+    # giving up UON's veto: an FPHT stixel on road that UON calls free with a road-like disparity is then
+    # reported. With the veto demanded (such a stixel, eq. 4 0.98, UON 0.01, p(D) 0.4, must stay below the
+    # threshold) the best triple finds 192 at 66 false positives against the paper's 189 at 50: the paper's stay.
+    weight_uon: float = Field(1.0, ge=0.0, le=10.0, description="weight of UON's cue (eq. 3) in eqs. 1-2")
+    weight_fpht: float = Field(1.0, ge=0.0, le=10.0, description="weight of FPHT's cue (eq. 4) in eqs. 1-2")
+    weight_disp: float = Field(1.0, ge=0.0, le=10.0, description="weight of the disparity cue (eq. 7) in eqs. 1-2")
     # eq. 4 and the clustering prior multiplied onto it
     p_fpht_missing: float = Field(0.3, gt=0.0, lt=1.0,
                                   description="p(S_FPHT) where no FPHT stixel exists: FPHT tested the patch and "
@@ -86,7 +96,8 @@ PAPER_FUSION: dict = {
     "duplicates": "fpht", "uon_cue": "nonfree", "p_prior": 0.5, "p_thresh": 0.7, "p_fpht_missing": 0.5,
     "fpht_prior_mode": "multiply", "prior_points_turn": 10.0, "prior_points_scale": 3.0,
     "prior_height_turn_m": 0.10, "prior_height_scale_m": 0.03, "sigma_d_px": 1.0, "p_clip": 1e-4,
-    "corridor_free_min": 0.0, "tentative_min_p_obstacle": None,
+    "corridor_free_min": 0.0, "tentative_min_p_obstacle": None, "weight_uon": 1.0, "weight_fpht": 1.0,
+    "weight_disp": 1.0,
 }
 
 

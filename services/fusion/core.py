@@ -32,7 +32,9 @@ Reading of the equations:
   σ_d = 1 px; 0.5 when fewer than ``min_valid_disparity_rows`` rows have disparity.
 * **eqs. 1-2**: ``p(S) = N·Πp_k`` with ``N = p_UOpr / (p_UOpr·Πp_k + (1 - p_UOpr)·Π(1 - p_k))``,
   evaluated in log-odds form (identical, and stable), every cue clipped to
-  ``[p_clip, 1 - p_clip]``.
+  ``[p_clip, 1 - p_clip]``. Beyond the paper each cue's log-odds may carry a weight
+  (``weight_uon``, ``weight_fpht``, ``weight_disp``; 1 each is the paper): the cues are not
+  equally reliable, nor independent, and a weight is the simplest calibration of both.
 
 :func:`fuse_prob` keeps every OR candidate with its confidence; the caller applies ``p_thresh``
 (so the evaluation can sweep it for Fig. 6).
@@ -256,13 +258,30 @@ def p_disp(cols: dict, disparity: np.ndarray, camera: CameraModel, cfg: FusionCo
     return np.where(np.isnan(p), 0.5, p)
 
 
-def combine(cues: list[np.ndarray], p_prior: float, p_clip: float = 1e-4) -> np.ndarray:
-    """Eqs. 1-2: Bayesian combination of independent cues under the prior ``p_prior``."""
+def combine(cues: list[np.ndarray], p_prior: float, p_clip: float = 1e-4,
+            weights: list[float] | None = None) -> np.ndarray:
+    """Eqs. 1-2: Bayesian combination of independent cues under the prior ``p_prior``; with
+    ``weights`` each cue's log-odds counts that many times (1 each: the paper's equations).
+
+    Example: a cue of weight 0 says nothing, one of weight 2 counts twice:
+        >>> [round(float(x), 3) for x in combine([np.array([0.8]), np.array([0.2])], 0.5, weights=[1.0, 0.0])]
+        [0.8]
+        >>> round(float(combine([np.array([0.8])], 0.5, weights=[2.0])[0]), 3)  # odds 4 -> 16
+        0.941
+    """
+    weights = [1.0] * len(cues) if weights is None else list(weights)
+    if len(weights) != len(cues):
+        raise ValueError(f"{len(weights)} weights for {len(cues)} cues")
     logit = np.full(np.broadcast(*cues).shape if cues else (), np.log(p_prior / (1.0 - p_prior)))
-    for p in cues:
+    for p, w in zip(cues, weights):
         q = np.clip(np.asarray(p, np.float64), p_clip, 1.0 - p_clip)
-        logit = logit + np.log(q) - np.log1p(-q)
+        logit = logit + w * (np.log(q) - np.log1p(-q))
     return _sigmoid(logit)
+
+
+def cue_weights(cfg: FusionConfig) -> list[float]:
+    """The weights of the cues UON, FPHT and disparity in eqs. 1-2, in :func:`combine`'s order."""
+    return [cfg.weight_uon, cfg.weight_fpht, cfg.weight_disp]
 
 
 def fuse_prob(uon: dict, fpht: dict, probs: np.ndarray | None, disparity: np.ndarray | None,
@@ -324,7 +343,7 @@ def score_candidates(cands: dict, probs: np.ndarray | None, disparity: np.ndarra
     cands["p_uon"] = pu.astype(np.float32)
     cands["p_fpht"] = pf.astype(np.float32)
     cands["p_disp"] = pd.astype(np.float32)
-    cands["confidence"] = combine([pu, pf, pd], cfg.p_prior, cfg.p_clip).astype(np.float32)
+    cands["confidence"] = combine([pu, pf, pd], cfg.p_prior, cfg.p_clip, cue_weights(cfg)).astype(np.float32)
     return cands
 
 

@@ -91,6 +91,12 @@ def test_eval_writes_the_report(tmp_path, dataset, tiny_model):
     assert m["fusion-or"]["detection_rate"] >= m["fpht"]["detection_rate"]  # OR holds every FPHT stixel
     assert "Fusion-Prob" in (out / "table.md").read_text()
     assert len(metrics["threshold_sweep"]["curve"]) == 21
+    # the candidates' cues on disk, combined again as the fusion did, give the report's own sweep
+    from services.eval.candidates import load, rescored_sweep
+    from services.eval.runner import SWEEP_THRESHOLDS
+    from services.fusion.config import FusionConfig
+    again = rescored_sweep(load(out), FusionConfig()).curve(SWEEP_THRESHOLDS)
+    assert again == metrics["threshold_sweep"]["curve"]
     assert metrics["pixel"]["obstacle_pixels"] > 0
     for png in ("fig4_detection_rate_over_distance", "fig5_detection_rate_over_height", "fig6_detection_rate_vs_fp"):
         assert (out / f"{png}.png").exists()

@@ -23,15 +23,16 @@ class FusionConfig(BaseModel):
                             "FPHT one that covers less than half obstacle)")
     # eqs. 1-2
     p_prior: float = Field(0.5, gt=0.0, lt=1.0, description="p_UOpr, prior probability of an obstacle stixel")
-    p_thresh: float = Field(0.15, ge=0.0, le=1.0,
+    p_thresh: float = Field(0.05, ge=0.0, le=1.0,
                             description="fused confidence a stixel must reach to be reported: the largest Fusion-Prob "
                                         "detection with at most 0.5 false positives per frame in each group of "
                                         "held-out sets (style A in the training palette, style A in the test "
-                                        "palette, style B; python -m services.fusion.working_point): with the "
-                                        "obstacle cue and the shrinking prior 0.15 (189 of 301 instances at 52 false "
-                                        "positives in 192 frames, 50 since UON's stixels are cut to their upright "
-                                        "rows; obstacle cue with the multiplying prior: 0.05, 186 at 52; the paper's "
-                                        "cue: 0.30, 186 at 60). The paper's 0.7 is PAPER_FUSION's (lostcargo eval "
+                                        "palette, style B; python -m services.fusion.working_point). Chosen with "
+                                        "UON's min_confidence 0.9: 0.05, 194 of 301 instances at 60 false positives "
+                                        "in 192 frames (per group 61 / 93, 66 / 104, 67 / 104); with UON stixels "
+                                        "from 0.8 the rule gave 0.15 and 189 at 50 (0.05 broke the test-palette "
+                                        "group's budget by one false positive); with the paper's cue and prior "
+                                        "0.30, 186 at 60. The paper's 0.7 is PAPER_FUSION's (lostcargo eval "
                                         "--p-thresh, threshold_sweep in metrics.json; README, tuning table)")
     uon_cue: Literal["nonfree", "obstacle"] = Field(
         "obstacle", description="eq. 3: nonfree = p(obstacle) + p(background) (the paper, PAPER_FUSION); obstacle = "

@@ -69,20 +69,20 @@ class UonConfig(BaseModel):
                                                  "(0.5 = the paper's median; 0.75 keeps stixels tight on small "
                                                  "obstacles, chosen on held-out training frames, models/MODEL_CARD.md)")
     min_rows: int = Field(1, ge=1, le=256, description="shortest UON stixel kept, rows at input_width")
-    min_confidence: float = Field(0.8, ge=0.0, le=1.0,
+    min_confidence: float = Field(0.9, ge=0.0, le=1.0,
                                   description="UON stixels whose mean p(obstacle) is lower are dropped "
-                                              "(0 = the paper's argmax-only rule). 0.8 chosen with the fusion's "
-                                              "p_thresh by Fusion-Prob at <= 0.5 FP per frame on held-out renders "
-                                              "never trained on (python -m services.fusion.tune --uon-confidences "
-                                              "0.7,0.8,0.9): data/tune2048 54.0 -> 61.9 %, data/tune2048b 53.3 -> "
-                                              "56.7 %, style B the same detection at fewer false positives (0.7 "
-                                              "was chosen before FPHT read colour; models/MODEL_CARD.md)")
+                                              "(0 = the paper's argmax-only rule). 0.9 chosen with the fusion's "
+                                              "p_thresh by the grouped rule on eight held-out sets (python -m "
+                                              "services.fusion.working_point; models/MODEL_CARD.md): Fusion-Prob 194 "
+                                              "of 301 at 60 false positives (p_thresh 0.05) against 189 at 50 with 0.8 "
+                                              "(0.15; at 0.05 its test-palette group made 0.51 per frame) and 194 at "
+                                              "62 with 0.85; UON-Stixels alone 47 at 2 false positives against 79 at 11")
     upright_penalty_px2: float | None = Field(
         4.0, ge=0.0, le=1e6,
         description="cut each UON stixel's rows to the part whose disparity stands upright (services/uon/"
                     "upright_rows.py), λ px² of squared row-disparity residual per side cut off; None = the "
                     "network's label runs as they are (the paper). On the eight held-out sets (192 frames, 301 "
-                    "instances): UON-Stixels 73 found at 14 false positives without, 80 / 14 at λ 1, 79 / 11 at 4, "
+                    "instances; stixels from p >= 0.8 then): UON-Stixels 73 found at 14 false positives without, 80 / 14 at λ 1, 79 / 11 at 4, "
                     "77 / 12 at 16; Fusion-Prob 189 / 52 without, 189 / 50 at 4 (models/MODEL_CARD.md)")
     verify_min_t: float | None = Field(
         2.0, description="UON stixels whose box does not fit an upright plane clearly better than the road plane "

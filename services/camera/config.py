@@ -58,6 +58,12 @@ class CameraConfig(BaseModel):
     loop: bool = Field(True, description="start over at the end of the source")
     ground_truth: bool = Field(True, description="publish labels / instances / disparity on camera.truth when the "
                                                  "source has them and something subscribes to it")
+    routes_wait_s: float = Field(1.0, ge=0.0, le=30.0,
+                                 description="at start, wait up to this long for the bus to report subscribers of "
+                                             "camera.stereo and camera.truth before the first frame: a new session "
+                                             "learns of existing subscribers shortly after it opens, and ground truth "
+                                             "goes out only to a subscriber it knows of (a recording started before "
+                                             "the camera lacked frame 0's truth)")
     right_grey: bool = Field(False, description="publish the right image grey (H, W) uint8, as the matchers read it, "
                                                 "instead of colour (a third of the bytes); FPHT then tests grey "
                                                 "only, without its chroma channels (fpht.chroma, counted in the "

@@ -35,11 +35,18 @@ class CameraNode(Service):
 
     def setup(self) -> None:
         self.source = open_source(self.config)
-        self._publisher("camera.truth")  # declared now: its matching status is known by the first frame
+        self._wait_for_routes(("camera.stereo", "camera.truth"), self.config.routes_wait_s)
         self.frame_id = 0
         self.index = 0
         self.next_due = time.monotonic()
         self.finished = False
+
+    def _wait_for_routes(self, names: tuple[str, ...], timeout_s: float) -> None:
+        """Declare the publishers of ``names`` now and wait until each reports a subscriber, or
+        ``timeout_s`` passes (nobody may be listening: then the camera runs for no one, as before)."""
+        deadline = time.monotonic() + timeout_s
+        while not all(self.has_subscribers(n) for n in names) and time.monotonic() < deadline:
+            time.sleep(0.01)
 
     def on_config(self, new: CameraConfig) -> None:
         if new.source != self.config.source or new.model_dump(exclude=_LIVE) != self.config.model_dump(exclude=_LIVE):

@@ -28,12 +28,12 @@ class FusionConfig(BaseModel):
                                         "detection with at most 0.5 false positives per frame in each group of "
                                         "held-out sets (style A in the training palette, style A in the test "
                                         "palette, style B; python -m services.fusion.working_point). Chosen with "
-                                        "UON's min_confidence 0.9: 0.05, 194 of 301 instances at 60 false positives "
-                                        "in 192 frames (per group 61 / 93, 66 / 104, 67 / 104); with UON stixels "
-                                        "from 0.8 the rule gave 0.15 and 189 at 50 (0.05 broke the test-palette "
-                                        "group's budget by one false positive); with the paper's cue and prior "
-                                        "0.30, 186 at 60. The paper's 0.7 is PAPER_FUSION's (lostcargo eval "
-                                        "--p-thresh, threshold_sweep in metrics.json; README, tuning table)")
+                                        "UON's min_confidence 0.9 and the tentative gate 0.1: 0.05, 197 of 301 "
+                                        "instances at 66 false positives in 192 frames (per group 62 / 93, 67 / 104, "
+                                        "68 / 104); with UON stixels from 0.8 and the gate at 0.2 the rule gave 0.15 "
+                                        "and 189 at 50; with the paper's cue and prior 0.30, 186 at 60. The paper's "
+                                        "0.7 is PAPER_FUSION's (lostcargo eval --p-thresh, threshold_sweep in "
+                                        "metrics.json; README, tuning table)")
     uon_cue: Literal["nonfree", "obstacle"] = Field(
         "obstacle", description="eq. 3: nonfree = p(obstacle) + p(background) (the paper, PAPER_FUSION); obstacle = "
                                 "p(obstacle) alone, so what UON calls background (kerbs, walls, car bodies) counts "
@@ -68,11 +68,12 @@ class FusionConfig(BaseModel):
     prior_height_turn_m: float = Field(0.10, ge=0.0, description="stixel height where the FPHT prior is 0.5, m")
     prior_height_scale_m: float = Field(0.03, gt=0.0, description="sigmoid scale of the height prior, m")
     tentative_min_p_obstacle: float | None = Field(
-        0.2, ge=0.0, le=1.0,
+        0.1, ge=0.0, le=1.0,
         description="a tentative FPHT stixel (weaker evidence than FPHT's own rules, FphtConfig."
                     "tentative_min_cluster_t_sum) becomes a candidate where UON's mean p(obstacle) over its box "
                     "reaches this and no other candidate corresponds; then scored like the others. None: never. "
-                    "Chosen on six held-out sets (services/fpht/MODEL.md §15)")
+                    "0.1 by the grouped rule on eight held-out sets with p_thresh (0.3: 190 of 301, 0.2: 194, "
+                    "0.1: 197 at 66 false positives, 0.05: 193, 0: 196; services/fpht/MODEL.md §15)")
     # eqs. 5-7
     sigma_d_px: float = Field(1.0, gt=0.0, description="disparity noise scale of the energies, px")
     min_valid_disparity_rows: int = Field(2, ge=1, description="rows with a valid disparity needed for p(D); else 0.5")

@@ -261,15 +261,15 @@ def uon_stixels(argmax: np.ndarray, disparity: np.ndarray | None, camera: Camera
     n = len(col)
     if n == 0:
         return make_columns(0)
+    boxes = _Boxes(col, v0, v1, sw, argmax.shape[1])
     if upright_penalty_px2 is not None and disparity is not None:
-        u0 = col * sw
-        v0, v1 = upright_rows(disparity, v0, v1, u0, np.minimum(u0 + sw, argmax.shape[1]), road_slant(camera),
-                              min_rows, upright_penalty_px2)
+        boxes.v0, boxes.v1 = upright_rows(disparity, boxes.v0, boxes.v1, boxes.u0, boxes.u1, road_slant(camera),
+                                          min_rows, upright_penalty_px2)
+        v0, v1 = boxes.v0, boxes.v1
 
     area = (v1 - v0) * widths[col]
     c_obst = _row_cumsum(band_obst)
     n_obst = c_obst[v1, col] - c_obst[v0, col]
-    boxes = _Boxes(col, v0, v1, sw, argmax.shape[1])
     disp_mean = np.zeros(n) if disparity is None else boxes.mean_disparity(disparity)
     confidence, p_uon = (n_obst / area,) * 2 if probs is None else boxes.confidences(probs, area)
     distance, height = _metric(disp_mean, v1 - v0, camera if disparity is not None else None)

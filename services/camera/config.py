@@ -60,7 +60,8 @@ class CameraConfig(BaseModel):
                                                  "source has them and something subscribes to it")
     routes_wait_s: float = Field(1.0, ge=0.0, le=30.0,
                                  description="at start, wait up to this long for the bus to report subscribers of "
-                                             "camera.stereo and camera.truth before the first frame: a new session "
+                                             "camera.stereo (and camera.truth with ground_truth on) before the "
+                                             "first frame: a new session "
                                              "learns of existing subscribers shortly after it opens, and ground truth "
                                              "goes out only to a subscriber it knows of (a recording started before "
                                              "the camera lacked frame 0's truth)")

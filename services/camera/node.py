@@ -35,7 +35,9 @@ class CameraNode(Service):
 
     def setup(self) -> None:
         self.source = open_source(self.config)
-        self._wait_for_routes(("camera.stereo", "camera.truth"), self.config.routes_wait_s)
+        # ground truth goes only to subscribers the session knows of: wait for them only when it is on
+        waits = ("camera.stereo", "camera.truth") if self.config.ground_truth else ("camera.stereo",)
+        self._wait_for_routes(waits, self.config.routes_wait_s)
         self.frame_id = 0
         self.index = 0
         self.next_due = time.monotonic()

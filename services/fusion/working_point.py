@@ -97,13 +97,19 @@ def _weights(text: str) -> tuple[float, float, float]:
     return w
 
 
-def rescored_report(path: str, cfg: FusionConfig) -> dict:
-    """The figures of a report folder's candidates combined as ``cfg`` says, in the shape
+def load_candidates(paths: dict[str, list[str]]) -> dict[str, list[dict]]:
+    """Every group's reports' candidates (services/eval/candidates.py), read once."""
+    from services.eval.candidates import load
+
+    return {name: [load(p) for p in ps] for name, ps in paths.items()}
+
+
+def rescored_report(log: dict, cfg: FusionConfig) -> dict:
+    """The figures of a report's candidates combined as ``cfg`` says, in the shape
     :func:`sweep_by_group` reads (objects, frames, threshold_sweep)."""
-    from services.eval.candidates import load, rescored_sweep
+    from services.eval.candidates import rescored_sweep
     from services.eval.runner import SWEEP_THRESHOLDS
 
-    log = load(path)
     return {"objects": len(log["object_instance"]), "frames": int(log["frames"]),
             "threshold_sweep": {"curve": rescored_sweep(log, cfg).curve(SWEEP_THRESHOLDS)}}
 
@@ -126,7 +132,7 @@ def uon_alone(cfg: FusionConfig, p_uon: float) -> float:
                          cue_weights(cfg))[0])
 
 
-def choose_weights(paths: dict[str, list[str]], triples: list[tuple[float, float, float]], fp_max: float,
+def choose_weights(logs: dict[str, list[dict]], triples: list[tuple[float, float, float]], fp_max: float,
                    uon_alone_p: float = 0.95, base: FusionConfig = FusionConfig()) -> list[dict]:
     """Per weight triple: its threshold rows over the groups and its pick (None: no threshold
     qualifies, or none that a UON stixel of ``uon_alone_p`` reaches alone), best first (most
@@ -134,7 +140,7 @@ def choose_weights(paths: dict[str, list[str]], triples: list[tuple[float, float
     out = []
     for w in triples:
         cfg = base.model_copy(update={"weight_uon": w[0], "weight_fpht": w[1], "weight_disp": w[2]})
-        rows = sweep_by_group({n: [rescored_report(p, cfg) for p in ps] for n, ps in paths.items()})
+        rows = sweep_by_group({n: [rescored_report(log, cfg) for log in ls] for n, ls in logs.items()})
         ceiling = uon_alone(cfg, uon_alone_p) if uon_alone_p else 1.0
         out.append({"weights": list(w), "rows": rows, "pick": pick(rows, fp_max, ceiling)})
     # ties go to the triple nearest the paper's (1, 1, 1)
@@ -163,7 +169,7 @@ def main(argv=None) -> int:
     doc: dict = {"fp_max": args.fp_max}
     try:
         if args.weights:
-            ranked = choose_weights(paths, args.weights, args.fp_max, args.uon_alone)
+            ranked = choose_weights(load_candidates(paths), args.weights, args.fp_max, args.uon_alone)
             for c in ranked:
                 p = c["pick"]
                 text = f"p_thresh {p['p_thresh']:.2f}: {p['detected']:4d} detected, {_false_positives(p)} FP  {_line(p)}" \
@@ -174,7 +180,7 @@ def main(argv=None) -> int:
             doc["weights"] = best_w
             doc["ranked"] = [{"weights": c["weights"], "pick": c["pick"]} for c in ranked]
             cfg = FusionConfig(weight_uon=best_w[0], weight_fpht=best_w[1], weight_disp=best_w[2])
-            checked = {n: [rescored_report(p, cfg) for p in ps] for n, ps in checks.items()}
+            checked = {n: [rescored_report(log, cfg) for log in ls] for n, ls in load_candidates(checks).items()}
             print(f"chosen weights {','.join(f'{x:g}' for x in best_w)}:")
         else:
             groups = {name: [load_report(p, per_instance=False) for p in ps] for name, ps in paths.items()}

@@ -173,8 +173,8 @@ def frame_noise(image: np.ndarray) -> float:
     return float(np.median(np.abs(lap)) / 0.6745 / math.sqrt(20.0))
 
 
-def _place(rng, classes, depth, opts: PasteOptions, tries: int = 6):
-    """(v, u, Z) of a free-space pixel at a drawn distance, or None."""
+def free_spot(rng, classes, depth, opts, tries: int = 6):
+    """(v, u, Z) of a free-space pixel at a distance drawn from ``opts.distance_m``, or None."""
     free = (classes == FREE) & (depth >= opts.distance_m[0]) & (depth <= opts.distance_m[1])
     vs, us = np.nonzero(free)
     if not len(vs):
@@ -199,7 +199,7 @@ def paste_one(rng: np.random.Generator, image: np.ndarray, classes: np.ndarray, 
     """
     opts = opts or PasteOptions()
     if at is None:
-        spot = _place(rng, classes, depth, opts)
+        spot = free_spot(rng, classes, depth, opts)
         if spot is None:
             return None
         v, u, z = spot

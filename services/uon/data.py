@@ -26,7 +26,8 @@ import cv2
 import numpy as np
 
 from proto.messages import CameraModel
-from services.uon.composite import PASTED_ID0, PasteOptions, depth_map, paste_obstacles
+from services.uon.composite import PASTED_ID0, PasteOptions, depth_map, frame_noise, paste_obstacles
+from services.uon.decals import DecalOptions, paint_decals
 from services.uon.labels import OBSTACLE, classes_from_labels
 
 log = logging.getLogger(__name__)
@@ -144,6 +145,7 @@ class Augment:
     photometric: bool = True
     p_obstacle: float = 0.6  # share of crops centred on an obstacle instance
     paste: PasteOptions | None = dataclasses.field(default_factory=PasteOptions)  # None: no outlier exposure
+    decals: DecalOptions | None = None  # road markings painted as free space (hard negatives); None: none
     p_retexture: float = 0.3  # share of crops whose free space gets a random surface texture blended in
     p_channel_swap: float = 0.15  # share of crops with permuted colour channels (palette randomisation)
 
@@ -209,12 +211,14 @@ class CropSampler:
         return img, c
 
     def _paste(self, frame: Frame, img: np.ndarray, c: np.ndarray, y0: int, x0: int):
-        """Fresh obstacles on the window's free space (copies; the frame itself stays clean)."""
+        """Fresh markings, then obstacles, on the window's free space (copies; the frame stays clean)."""
         h, w = c.shape
         depth, cam = frame.depth(y0, y0 + h, x0, x0 + w)
         work = img.astype(np.float32)
         c = c.copy()
         inst = frame.instances[y0:y0 + h, x0:x0 + w].copy()
+        if self.aug.decals is not None:
+            paint_decals(self.rng, work, c, depth, cam, self.aug.decals, noise=frame_noise(img))
         paste_obstacles(self.rng, work, c, inst, depth, cam, self.aug.paste, PASTED_ID0)
         return np.clip(work + 0.5, 0, 255).astype(np.uint8), c
 

@@ -27,6 +27,7 @@ from services.common.geometry import LAF_CAMERA_2048
 from services.eval.metric import ignore_band_px
 from services.uon.config import PAPER_STIXELS
 from services.uon.data import Augment, CropSampler, Frame, load_frames
+from services.uon.decals import DecalOptions
 from services.uon.evaluate import UonTally
 from services.uon.labels import OBSTACLE, labels_from_classes
 from services.uon.nets import WithSoftmax, build
@@ -54,6 +55,7 @@ class TrainOptions:
     p_obstacle: float = 0.6
     scale_min: float = 0.7
     scale_max: float = 1.4
+    decals: float = 0.0  # mean road markings painted per crop as free space (hard negatives); 0: none
     val_every: int = 10  # every val_every-th frame of the train split is held out for validation
     stixel_width: int = 8  # of the validation's stixels: PAPER_STIXELS (train_command reads literals here)
     seed: int = 0
@@ -195,7 +197,8 @@ def fit(train_frames: list[Frame], val_frames: list[Frame], opts: TrainOptions,
                               weight_decay=opts.weight_decay)
     state = _restore(net, optim, state)
     weights = class_weights(opts.obstacle_weight).to(device)
-    aug = Augment(scale_min=opts.scale_min, scale_max=opts.scale_max, p_obstacle=opts.p_obstacle)
+    aug = Augment(scale_min=opts.scale_min, scale_max=opts.scale_max, p_obstacle=opts.p_obstacle,
+                  decals=DecalOptions(per_crop=opts.decals) if opts.decals > 0 else None)
     total_steps = opts.epochs * opts.steps_per_epoch
     budget_s = opts.max_minutes * 60 if opts.max_minutes else None
     progress = 0.0

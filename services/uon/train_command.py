@@ -48,6 +48,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     a("--weight-decay", type=float, default=d["weight_decay"])
     a("--obstacle-weight", type=float, default=d["obstacle_weight"], help="cross-entropy weight of the obstacle class")
     a("--p-obstacle", type=float, default=d["p_obstacle"], help="share of crops centred on an obstacle")
+    a("--decals", type=float, default=d["decals"],
+      help="mean road markings painted per crop as free space (hard negatives; services/uon/decals.py); 0: none")
     a("--scale", type=float, nargs=2, default=[d["scale_min"], d["scale_max"]], metavar=("MIN", "MAX"))
     a("--val-every", type=int, default=d["val_every"], help="every N-th train frame is held out for validation")
     a("--seed", type=int, default=d["seed"])
@@ -73,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
             steps_per_epoch=args.steps_per_epoch, batch_size=args.batch_size, crop_h=args.crop[0],
             crop_w=args.crop[1], image_width=args.image_width, lr=args.lr, weight_decay=args.weight_decay,
             obstacle_weight=args.obstacle_weight, p_obstacle=args.p_obstacle, scale_min=args.scale[0],
-            scale_max=args.scale[1], val_every=args.val_every, seed=args.seed, threads=args.threads,
+            scale_max=args.scale[1], decals=args.decals, val_every=args.val_every, seed=args.seed, threads=args.threads,
             device=args.device, checkpoints=args.checkpoints, resume=args.resume, max_minutes=args.max_minutes,
             limit_frames=args.limit_frames, progress=not args.no_progress,
         )

@@ -283,19 +283,50 @@ def with_pasted_obstacles(frames: list[Frame], seed: int = 0, per_frame: float =
     return out
 
 
-def export_checkpoint(ckpt_path: str | pathlib.Path, out: str | pathlib.Path) -> dict:
-    """Export a ``best.pt``-style checkpoint to ONNX (softmax inside) and check parity."""
+def blend_weights(base: dict, tuned: dict, alpha: float) -> dict:
+    """(1 − alpha)·base + alpha·tuned for every floating-point tensor of two state dicts of one
+    architecture (batch-norm statistics included; integer counters are the tuned model's).
+
+    A network between one that generalises and the same network trained further can keep much of
+    both (models/MODEL_CARD.md, Run 10).
+    """
+    if not 0.0 <= alpha <= 1.0:
+        raise ValueError(f"blend alpha must lie in [0, 1], got {alpha}")
+    if base.keys() != tuned.keys() or any(base[k].shape != tuned[k].shape for k in tuned):
+        raise ValueError("the two checkpoints hold different networks: blend needs one architecture and width")
+    return {k: ((1 - alpha) * base[k].double() + alpha * v.double()).to(v.dtype) if v.is_floating_point() else v
+            for k, v in tuned.items()}
+
+
+def export_checkpoint(ckpt_path: str | pathlib.Path, out: str | pathlib.Path,
+                      blend_from: str | pathlib.Path | None = None, blend_alpha: float = 1.0) -> dict:
+    """Export a ``best.pt``-style checkpoint to ONNX (softmax inside) and check parity.
+
+    ``blend_from``: export (1 − ``blend_alpha``)·that checkpoint + ``blend_alpha``·this one instead
+    (:func:`blend_weights`).
+    """
     from services.uon.export import export_onnx, parity
 
     ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=False)
     o = ckpt["options"]
     net = build(o["arch"], o["width"])
-    net.load_state_dict(ckpt["model"])
+    state = ckpt["model"]
+    if blend_from is not None:
+        base = torch.load(blend_from, map_location="cpu", weights_only=False)
+        for key in ("arch", "width"):
+            if base["options"].get(key) != o.get(key):
+                raise ValueError(f"{blend_from} has {key}={base['options'].get(key)!r}, {ckpt_path} {o.get(key)!r}")
+        state = blend_weights(base["model"], state, blend_alpha)
+    net.load_state_dict(state)
     net.eval()
     metrics = ckpt.get("metrics") or (ckpt.get("history") or [{}])[-1]  # best.pt or last.pt
+    if blend_from is not None:
+        metrics = {}  # the checkpoint's validation figures are not the blend's
     meta = {"arch": o["arch"], "width": o["width"], "epoch": ckpt.get("epoch"), "crop": [o["crop_h"], o["crop_w"]],
             "image_width": o["image_width"], "obstacle_weight": o["obstacle_weight"],
             "validation": {k: v for k, v in metrics.items() if isinstance(v, (int, float))}}
+    if blend_from is not None:
+        meta["blend"] = {"from": str(blend_from), "alpha": blend_alpha}
     path = export_onnx(net, out, metadata=meta)
     diff = parity(net, path)
     if diff > 1e-4:
@@ -306,4 +337,4 @@ def export_checkpoint(ckpt_path: str | pathlib.Path, out: str | pathlib.Path) ->
     return summary
 
 
-__all__ = ["TrainOptions", "fit", "train", "validate", "export_checkpoint", "split_train_val"]
+__all__ = ["TrainOptions", "fit", "train", "validate", "export_checkpoint", "blend_weights", "split_train_val"]

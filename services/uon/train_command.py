@@ -61,6 +61,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     a("--max-minutes", type=float, default=None, help="wall-time budget; the learning rate anneals to fit it")
     a("--limit-frames", type=int, default=None, help="use only the first N frames")
     a("--export-only", metavar="CKPT", default=None, help="skip training; export this checkpoint to --out")
+    a("--blend-from", metavar="CKPT", default=None,
+      help="with --export-only: export (1 - ALPHA) x this checkpoint + ALPHA x the exported one (same network)")
+    a("--blend-alpha", type=float, default=0.5, help="weight of the --export-only checkpoint in a blend (0..1)")
     a("--no-progress", action="store_true")
 
 
@@ -68,7 +71,9 @@ def run(args: argparse.Namespace) -> int:
     from services.uon.train import TrainOptions, export_checkpoint, train
 
     if args.export_only:
-        summary = export_checkpoint(args.export_only, args.out)
+        summary = export_checkpoint(args.export_only, args.out, args.blend_from, args.blend_alpha)
+    elif args.blend_from:
+        raise SystemExit("--blend-from needs --export-only (the checkpoint it is blended with)")
     else:
         opts = TrainOptions(
             data=",".join(args.data), out=args.out, arch=args.arch, width=args.width, epochs=args.epochs,

@@ -141,3 +141,41 @@ def test_training_never_reads_the_test_split(rendered, tmp_path):
     with pytest.raises(ValueError, match="leftImg8bit/train"):
         main(["train", "--data", str(tmp_path), "--out", str(tmp_path / "m.onnx"), "--no-progress",
               "--checkpoints", str(tmp_path / "ck")])
+
+
+def test_export_blends_two_checkpoints_of_one_network(dataset, tmp_path):
+    """`--export-only B --blend-from A --blend-alpha x` exports (1 − x)·A + x·B: x 0 is A's network, x 1 B's,
+    x 0.5 their mean weights; another width is refused."""
+    from services.uon.train import blend_weights
+
+    common = ["train", "--data", str(dataset), "--width", "4", "--steps-per-epoch", "2", "--batch-size", "1",
+              "--crop", "32", "64", "--image-width", str(W), "--threads", "1", "--no-progress", "--device", "cpu",
+              "--val-every", "3", "--epochs", "1"]
+    for name, seed in (("a", "0"), ("b", "1")):
+        assert main(common + ["--out", str(tmp_path / f"{name}.onnx"), "--checkpoints", str(tmp_path / name),
+                              "--seed", seed]) == 0
+    a, b = tmp_path / "a.pt", tmp_path / "b.pt"
+    image = np.random.default_rng(3).integers(0, 255, (H, W, 3), dtype=np.uint8)
+    outs = {}
+    for alpha in (0.0, 0.5, 1.0):
+        out = tmp_path / f"blend{alpha}.onnx"
+        assert main(["train", "--data", str(dataset), "--export-only", str(b), "--blend-from", str(a),
+                     "--blend-alpha", str(alpha), "--out", str(out)]) == 0
+        model = load_checked(out)
+        assert model.metadata["blend"]["alpha"] == alpha  # metadata values come back parsed
+        outs[alpha] = model.predict(image)
+    np.testing.assert_allclose(outs[0.0], load_checked(tmp_path / "a.onnx").predict(image), atol=1e-5)
+    np.testing.assert_allclose(outs[1.0], load_checked(tmp_path / "b.onnx").predict(image), atol=1e-5)
+    assert np.abs(outs[0.5] - outs[0.0]).max() > 1e-3 and np.abs(outs[0.5] - outs[1.0]).max() > 1e-3
+    sa = torch.load(a, map_location="cpu", weights_only=False)["model"]
+    sb = torch.load(b, map_location="cpu", weights_only=False)["model"]
+    mid = blend_weights(sa, sb, 0.5)
+    key = next(k for k, v in sb.items() if v.is_floating_point() and v.numel() > 1)
+    torch.testing.assert_close(mid[key], (sa[key] + sb[key]) / 2)
+    with pytest.raises(ValueError, match=r"\[0, 1\]"):
+        blend_weights(sa, sb, 1.5)
+    assert main(common + ["--out", str(tmp_path / "w8.onnx"), "--checkpoints", str(tmp_path / "w8"),
+                          "--width", "8"]) == 0
+    with pytest.raises(ValueError, match="width"):
+        main(["train", "--data", str(dataset), "--export-only", str(tmp_path / "w8.pt"), "--blend-from", str(a),
+              "--out", str(tmp_path / "bad.onnx")])

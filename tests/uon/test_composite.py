@@ -6,19 +6,10 @@ import numpy as np
 import pytest
 
 from services.common.bands import road_row
-from services.common.geometry import LAF_CAMERA_2048, camera_to_road, pixel_ray
+from services.common.geometry import camera_to_road, pixel_ray
 from services.uon.composite import PASTED_ID0, PasteOptions, depth_map, paste_obstacles, paste_one
-from services.uon.labels import BACKGROUND, FREE, OBSTACLE
-
-CAM = LAF_CAMERA_2048.scaled(1024)
-
-
-def _road_frame(cam=CAM, value=90.0):
-    h, w = cam.height, cam.width
-    image = np.full((h, w, 3), value, np.float32)
-    classes = np.full((h, w), BACKGROUND, np.uint8)
-    classes[int(np.ceil(road_row(120.0, cam))):] = FREE
-    return image, classes, np.zeros((h, w), np.int32), depth_map(cam, (h, w))
+from services.uon.labels import OBSTACLE
+from tests.uon.flat_road import CAM, road_frame
 
 
 def _top_row_by_ray_casting(v_foot_edge, u, depth, height_m, cam):
@@ -35,7 +26,7 @@ def _top_row_by_ray_casting(v_foot_edge, u, depth, height_m, cam):
 
 @pytest.mark.parametrize("distance_m,height_m", [(8.0, 0.5), (20.0, 0.3), (45.0, 0.15), (90.0, 0.35)])
 def test_pasted_obstacle_has_the_image_height_the_camera_predicts(distance_m, height_m):
-    image, classes, inst, depth = _road_frame()
+    image, classes, inst, depth = road_frame()
     v = int(np.floor(road_row(distance_m, CAM)))
     u = 500
     rng = np.random.default_rng(int(distance_m))
@@ -52,7 +43,7 @@ def test_pasted_obstacle_has_the_image_height_the_camera_predicts(distance_m, he
 
 
 def test_labels_match_the_pasted_pixels():
-    image, classes, inst, depth = _road_frame()
+    image, classes, inst, depth = road_frame()
     before = image.copy()
     rng = np.random.default_rng(4)
     pasted = paste_obstacles(rng, image, classes, inst, depth, CAM, PasteOptions(per_crop=6.0))
@@ -76,8 +67,8 @@ def test_labels_match_the_pasted_pixels():
 
 
 def test_each_call_draws_new_obstacles():
-    a = _road_frame()
-    b = _road_frame()
+    a = road_frame()
+    b = road_frame()
     rng = np.random.default_rng(0)
     pa = paste_obstacles(rng, *a, CAM, PasteOptions(per_crop=3.0))
     pb = paste_obstacles(rng, *b, CAM, PasteOptions(per_crop=3.0))
@@ -85,7 +76,7 @@ def test_each_call_draws_new_obstacles():
 
 
 def test_bad_input_is_refused():
-    image, classes, inst, depth = _road_frame()
+    image, classes, inst, depth = road_frame()
     with pytest.raises(ValueError, match="float32"):
         paste_obstacles(np.random.default_rng(0), image.astype(np.uint8), classes, inst, depth, CAM)
     with pytest.raises(ValueError, match="does not match"):

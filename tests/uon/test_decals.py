@@ -6,25 +6,14 @@ import numpy as np
 import pytest
 
 from services.common.bands import road_row
-from services.common.geometry import LAF_CAMERA_2048
-from services.uon.composite import depth_map
 from services.uon.decals import KINDS, DecalOptions, paint_decals, paint_one
 from services.uon.labels import BACKGROUND, FREE
-
-CAM = LAF_CAMERA_2048.scaled(1024)
-
-
-def _road_frame(cam=CAM, value=90.0):
-    h, w = cam.height, cam.width
-    image = np.full((h, w, 3), value, np.float32)
-    classes = np.full((h, w), BACKGROUND, np.uint8)
-    classes[int(np.ceil(road_row(120.0, cam))):] = FREE
-    return image, classes, depth_map(cam, (h, w))
+from tests.uon.flat_road import CAM, road_frame
 
 
 @pytest.mark.parametrize("distance_m,length_m,width_m", [(8.0, 3.0, 0.15), (25.0, 6.0, 0.2), (40.0, 3.0, 2.0)])
 def test_a_dash_is_foreshortened_as_the_flat_road_predicts(distance_m, length_m, width_m):
-    image, classes, depth = _road_frame()
+    image, classes, _, depth = road_frame()
     before = image.copy()
     v, u = int(np.floor(road_row(distance_m, CAM))), 500
     z = float(depth[v, u])
@@ -44,7 +33,7 @@ def test_a_dash_is_foreshortened_as_the_flat_road_predicts(distance_m, length_m,
 
 
 def test_only_free_space_is_painted_and_no_label_changes():
-    image, classes, depth = _road_frame()
+    image, classes, _, depth = road_frame()
     classes[:, 600:700] = BACKGROUND  # a kerb strip through the road
     labels_before, image_before = classes.copy(), image.copy()
     rng = np.random.default_rng(7)
@@ -58,7 +47,7 @@ def test_only_free_space_is_painted_and_no_label_changes():
 
 
 def test_nothing_is_painted_without_free_space_and_bad_input_is_refused():
-    image, classes, depth = _road_frame()
+    image, classes, _, depth = road_frame()
     classes[:] = BACKGROUND
     before = image.copy()
     assert paint_decals(np.random.default_rng(0), image, classes, depth, CAM, DecalOptions(per_crop=5.0)) == []

@@ -117,21 +117,16 @@ def _colour(rng: np.random.Generator, road_rgb: np.ndarray) -> np.ndarray:
 
 
 def paint_one(rng: np.random.Generator, image: np.ndarray, classes: np.ndarray, depth: np.ndarray,
-              camera: CameraModel, kind: str | None = None, at: tuple[int, int] | None = None,
+              camera: CameraModel, at: tuple[int, int], kind: str | None = None,
               footprint: tuple[float, float, float] | None = None, noise: float = 0.0) -> Decal | None:
-    """Paint one decal in place (image float32 0..255) on free-space pixels; None where none fits.
+    """Paint one decal in place (image float32 0..255) whose near end is pixel ``at`` (v, u), on
+    free-space pixels only; None where none fits.
 
-    ``kind``, ``at`` (v, u: the decal's near end) and ``footprint`` (length, width, yaw) fix what
-    is drawn (tests); otherwise each is drawn at random.
+    ``kind`` and ``footprint`` (length, width along and across the road in m, yaw) fix what is drawn
+    (tests); otherwise both are drawn at random.
     """
     kind = kind or KINDS[rng.integers(len(KINDS))]
     H, W = classes.shape
-    if at is None:
-        vs, us = np.nonzero(classes == FREE)
-        if not len(vs):
-            return None
-        k = int(rng.integers(len(vs)))
-        at = (int(vs[k]), int(us[k]))
     v, u = at
     z = float(depth[v, u])
     if not np.isfinite(z) or z <= 0.5:
@@ -183,12 +178,6 @@ def paint_decals(rng: np.random.Generator, image: np.ndarray, classes: np.ndarra
         if spot is None:
             break
         d = paint_one(rng, image, classes, depth, camera, at=spot[:2], noise=noise)
-        if d is not None:
-            out.append(d)
-    return out
-    for _ in range(int(rng.poisson(opts.per_crop))):
-        k = int(rng.integers(len(vs)))
-        d = paint_one(rng, image, classes, depth, camera, at=(int(vs[k]), int(us[k])), noise=noise)
         if d is not None:
             out.append(d)
     return out

@@ -319,9 +319,8 @@ def export_checkpoint(ckpt_path: str | pathlib.Path, out: str | pathlib.Path,
         state = blend_weights(base["model"], state, blend_alpha)
     net.load_state_dict(state)
     net.eval()
-    metrics = ckpt.get("metrics") or (ckpt.get("history") or [{}])[-1]  # best.pt or last.pt
-    if blend_from is not None:
-        metrics = {}  # the checkpoint's validation figures are not the blend's
+    # best.pt or last.pt; a blend has no validation figures of its own
+    metrics = {} if blend_from is not None else ckpt.get("metrics") or (ckpt.get("history") or [{}])[-1]
     meta = {"arch": o["arch"], "width": o["width"], "epoch": ckpt.get("epoch"), "crop": [o["crop_h"], o["crop_w"]],
             "image_width": o["image_width"], "obstacle_weight": o["obstacle_weight"],
             "validation": {k: v for k, v in metrics.items() if isinstance(v, (int, float))}}

@@ -83,8 +83,9 @@ class UonTally:
         out: dict = {f"iou_{k}": v for k, v in iou.items()}
         known = [v for v in iou.values() if np.isfinite(v)]
         out["miou"] = float(np.mean(known)) if known else float("nan")
-        ap = self.pixel.summary()["ap"]
-        out["ap_obstacle_vs_free"] = float("nan") if ap is None else ap
+        pix = self.pixel.summary()
+        out["ap_obstacle_vs_free"] = float("nan") if pix["ap"] is None else pix["ap"]
+        out["fpr_at_95_tpr"] = float("nan") if pix["fpr_at_95_tpr"] is None else pix["fpr_at_95_tpr"]
         frames = max(1, self.frames)
         out.update({
             "frames": self.frames, "instances": self.instances,
@@ -113,12 +114,25 @@ def _truth(f) -> tuple[np.ndarray, np.ndarray, float]:
     return f.labels, inst, ignore_band_px(f.camera.fx)
 
 
-def evaluate(model_path: str, data: str, split: str = "test", limit: int | None = None,
+def data_sets(data: str | list[str], split: str) -> list[tuple[str, str]]:
+    """(folder, split) pairs of ``data``: one folder or several, each ``DIR`` (of ``split``) or ``DIR:SPLIT``."""
+    out = []
+    for item in [data] if isinstance(data, str) else list(data):
+        root, sep, own = str(item).rpartition(":")
+        out.append((root, own) if sep and root and "/" not in own else (str(item), split))
+    if not out:
+        raise ValueError("no data folder to evaluate on")
+    return out
+
+
+def evaluate(model_path: str, data: str | list[str], split: str = "test", limit: int | None = None,
              input_width: int = INPUT_WIDTH, threads: int = 2, progress: bool = True,
              held_out_every: int | None = None, **stixel_options) -> dict:
     """Figures of ``model_path`` on ``split`` of ``data``; UON stixels by the paper's rule
     (:data:`~services.uon.config.PAPER_STIXELS`) where ``stixel_options`` do not say otherwise.
 
+    ``data`` may name several folders (each ``DIR`` or ``DIR:SPLIT``, see :func:`data_sets`): their
+    frames are pooled into one set of figures (one pixel AP over all their pixels, not a mean of APs).
     ``held_out_every=N`` keeps only every N-th frame (index % N == N - 1): with ``split="train"``
     and the training's ``--val-every`` these are exactly the frames training held out, so stixel
     settings can be tuned without touching the test split.
@@ -132,16 +146,18 @@ def evaluate(model_path: str, data: str, split: str = "test", limit: int | None 
     cfg = UonConfig(model_path=model_path, input_width=input_width, intra_op_threads=threads,
                     **{**PAPER_STIXELS, **stixel_options})
     model = load_checked(resolve_model_path(model_path), cfg.providers, (threads, 1), input_width)
-    ds, refs = _frames(data, split, held_out_every, limit)
+    sets = data_sets(data, split)
+    frames = [(ds, ref) for root, sp in sets for ds, refs in [_frames(root, sp, held_out_every, limit)] for ref in refs]
     tally = UonTally()
     infer_ms = []
-    for ref in tqdm(refs, desc=f"evaluate {split}", unit="frame", disable=not progress):
+    for ds, ref in tqdm(frames, desc=f"evaluate {len(sets)} set(s)", unit="frame", disable=not progress):
         f = ds.load(ref)
         res = run_uon(model, f.left, f.camera, cfg, f.disparity, f.right)
         infer_ms.append(res.infer_ms)
         labels, inst, band = _truth(f)
         tally.add(probs_at(res.probs, labels.shape), labels, inst, band, res.columns)
-    out = {"model": str(model.path), "data": str(data), "split": split, **tally.summary()}
+    where = {"data": sets[0][0], "split": sets[0][1]} if len(sets) == 1 else {"data": [f"{r}:{sp}" for r, sp in sets]}
+    out = {"model": str(model.path), **where, **tally.summary()}
     out["inference_median_ms"] = float(np.median(infer_ms)) if infer_ms else float("nan")
     return out
 
@@ -183,6 +199,9 @@ def sweep(model_path: str, data: str, split: str = "train", held_out_every: int 
     return rows
 
 
+_UNSET = object()  # a stixel flag left out: the paper's value, or UonConfig's with --service
+
+
 def _optional_float(text: str) -> float | None:
     """A number, or ``none`` for a setting that can be switched off."""
     return None if text.lower() == "none" else float(text)
@@ -191,17 +210,22 @@ def _optional_float(text: str) -> float | None:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--model", default=DEFAULT_MODEL)
-    p.add_argument("--data", required=True)
-    p.add_argument("--split", default="test")
+    p.add_argument("--data", required=True, nargs="+",
+                   help="Lost and Found style folder(s), each DIR or DIR:SPLIT; several are pooled into one set of figures")
+    p.add_argument("--split", default="test", help="split of the folders that name none")
     p.add_argument("--limit", type=int, default=None)
     p.add_argument("--input-width", type=int, default=INPUT_WIDTH)
-    # the paper's rule unless told otherwise (the service's tuned settings are UonConfig's)
+    # the paper's rule unless told otherwise (the service's tuned settings are UonConfig's: --service)
     for name, value in PAPER_STIXELS.items():
         kind = _optional_float if value is None else type(value)
-        p.add_argument("--" + name.replace("_", "-"), type=kind, default=value)
+        p.add_argument("--" + name.replace("_", "-"), type=kind, default=_UNSET,
+                       help=f"default {value} (the paper's rule), with --service UonConfig's")
+    p.add_argument("--service", action="store_true",
+                   help="the uon service's stixel settings and view (UonConfig's defaults) where no flag says otherwise")
     p.add_argument("--threads", type=int, default=2)
-    p.add_argument("--view", choices=("full", "bands"), default="full",
-                   help="full: the image at --input-width; bands: far band at the camera's resolution + near band")
+    p.add_argument("--view", choices=("full", "bands"), default=None,
+                   help="full: the image at --input-width (default); bands: far band at the camera's resolution + "
+                        "near band (the service's view)")
     p.add_argument("--temperature", type=float, default=1.0, help="softmax temperature (calibration)")
     p.add_argument("--held-out-every", type=int, default=None,
                    help="only every N-th frame (the frames `lostcargo train --val-every N` held out)")
@@ -210,10 +234,19 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--sweep-widths", default=str(PAPER_STIXELS["stixel_width"]),
                    help="stixel widths of the sweep, comma separated")
     a = p.parse_args(argv)
+    base = UonConfig() if a.service else None
+    for name, value in PAPER_STIXELS.items():
+        if getattr(a, name) is _UNSET:
+            setattr(a, name, getattr(base, name) if base is not None else value)
+    if a.view is None:
+        a.view = base.view if base is not None else "full"
     t0 = time.time()
     if a.sweep:
+        if len(a.data) != 1:
+            p.error("--sweep takes one --data folder")
+        (root, split), = data_sets(a.data, a.split)
         grid = dict(stixel_width=tuple(int(x) for x in a.sweep_widths.split(",")))
-        for row in sweep(a.model, a.data, a.split, a.held_out_every, a.input_width, a.threads, **grid):
+        for row in sweep(a.model, root, split, a.held_out_every, a.input_width, a.threads, **grid):
             print(json.dumps({k: round(v, 3) if isinstance(v, float) else v for k, v in row.items()}))
         return 0
     res = evaluate(a.model, a.data, a.split, a.limit, a.input_width, a.threads, held_out_every=a.held_out_every,

@@ -5,7 +5,7 @@ import pytest
 
 from services.camera.laf import FrameRef, write_frame
 from services.common.geometry import LAF_CAMERA_2048
-from services.uon.evaluate import UonTally, evaluate, sweep
+from services.uon.evaluate import UonTally, data_sets, evaluate, main, sweep
 from services.uon.labels import labels_from_classes
 
 W, H = 256, 128
@@ -40,6 +40,25 @@ def test_evaluate_counts_detections_and_false_positives(folder, oracle_model):
     assert res["fp_per_frame"] == 1.0  # two stixels (8 px each) on the 16 px painted patch, over 2 frames
     assert res["frames_with_fp_pct"] == 50.0
     assert res["iou_background"] == pytest.approx(1.0)
+
+
+def test_several_folders_are_pooled_into_one_set_of_figures(folder, oracle_model, tmp_path, capsys):
+    """The same two frames named twice (as DIR and as DIR:SPLIT) count four frames with the same rates;
+    the command does the same and refuses a sweep over several folders."""
+    one = evaluate(str(oracle_model), str(folder), "test", input_width=W, threads=1, progress=False)
+    both = evaluate(str(oracle_model), [str(folder), f"{folder}:test"], "test", input_width=W, threads=1,
+                    progress=False)
+    assert both["frames"] == 4 and both["instances"] == 2
+    for key in ("detection_rate", "fp_per_frame", "ap_obstacle_vs_free", "fpr_at_95_tpr"):
+        assert both[key] == pytest.approx(one[key]), key
+    assert both["data"] == [f"{folder}:test", f"{folder}:test"]
+    assert data_sets(["a/b", "a/b:val", "c:d/e"], "test") == [("a/b", "test"), ("a/b", "val"), ("c:d/e", "test")]
+    assert main(["--model", str(oracle_model), "--data", str(folder), f"{folder}:test", "--input-width", str(W),
+                 "--threads", "1"]) == 0
+    printed = capsys.readouterr().out
+    assert '"frames": 4' in printed
+    with pytest.raises(SystemExit):
+        main(["--model", str(oracle_model), "--data", str(folder), str(folder), "--sweep"])
 
 
 def test_sweep_held_out_frames_only(folder, oracle_model):

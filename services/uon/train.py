@@ -56,6 +56,7 @@ class TrainOptions:
     scale_min: float = 0.7
     scale_max: float = 1.4
     decals: float = 0.0  # mean road markings painted per crop as free space (hard negatives); 0: none
+    select_on: str | None = None  # held-out folders (DIR or DIR:SPLIT, comma separated) that pick the epoch exported
     val_every: int = 10  # every val_every-th frame of the train split is held out for validation
     stixel_width: int = 8  # of the validation's stixels: PAPER_STIXELS (train_command reads literals here)
     seed: int = 0
@@ -217,6 +218,7 @@ def fit(train_frames: list[Frame], val_frames: list[Frame], opts: TrainOptions,
 
 def train(opts: TrainOptions) -> dict:
     """Load the data, train with checkpoints, export the best model to ``opts.out``; a summary dict."""
+    select_sets = selection_sets(opts.select_on)  # refused before anything is loaded
     ckpt_dir = pathlib.Path(opts.checkpoints)
     state = None
     last = ckpt_dir / "last.pt"
@@ -244,6 +246,8 @@ def train(opts: TrainOptions) -> dict:
 
     def on_epoch(net: torch.nn.Module, st: dict) -> None:
         st["options"] = dataclasses.asdict(opts)
+        if select_sets:
+            _score_for_selection(net, st, select_sets, ckpt_dir, opts.threads)
         torch.save(st, ckpt_dir / "last.tmp")
         (ckpt_dir / "last.tmp").replace(last)
         if st.get("improved"):
@@ -253,8 +257,9 @@ def train(opts: TrainOptions) -> dict:
 
     _, state = fit(train_frames, val_frames, opts, state, on_epoch)
     # a resumed run keeps the earlier runs' best score: when no epoch of this run beats it there is no
-    # best.pt in this run's folder, and the last checkpoint is exported instead
-    best = ckpt_dir / "best.pt"
+    # best.pt in this run's folder, and the last checkpoint is exported instead; with --select-on the
+    # epoch the held-out folders picked is exported
+    best = ckpt_dir / ("selected.pt" if select_sets else "best.pt")
     summary = export_checkpoint(best if best.exists() else last, opts.out)
     # the small training checkpoint beside the ONNX file: `lostcargo train --resume models/uon.pt` goes on
     beside = pathlib.Path(opts.out).with_suffix(".pt")
@@ -262,6 +267,49 @@ def train(opts: TrainOptions) -> dict:
     summary["checkpoint"] = str(beside)
     summary["cumulative_steps"] = state["step"]
     return summary
+
+
+def selection_sets(select_on: str | None) -> list[tuple[str, str]]:
+    """(folder, split) pairs that pick the exported epoch; a test split is refused (never tuned on)."""
+    if not select_on:
+        return []
+    from services.uon.evaluate import data_sets
+
+    sets = data_sets([x for x in str(select_on).split(",") if x], "val")
+    for root, split in sets:
+        if split == "test":
+            raise ValueError(f"--select-on {root}:{split}: a test split never chooses anything; use a held-out "
+                             "val or train split")
+    return sets
+
+
+def _score_for_selection(net: torch.nn.Module, state: dict, sets: list[tuple[str, str]], ckpt_dir: pathlib.Path,
+                         threads: int) -> None:
+    """The epoch's pooled pixel AP on the held-out ``sets`` through the service's path (ONNX, its
+    view and stixel settings), into the epoch's history entry; the best epoch so far is kept as
+    ``selected.pt``."""
+    import copy
+
+    from services.uon.config import UonConfig
+    from services.uon.evaluate import evaluate
+    from services.uon.export import export_onnx
+
+    service = UonConfig()
+    path = export_onnx(copy.deepcopy(net), ckpt_dir / "epoch.onnx")
+    res = evaluate(str(path), [f"{r}:{sp}" for r, sp in sets], threads=max(1, threads), progress=False,
+                   view=service.view, **{k: getattr(service, k) for k in PAPER_STIXELS})
+    entry = state["history"][-1]
+    entry["select_ap"], entry["select_fpr_at_95_tpr"] = res["ap_obstacle_vs_free"], res["fpr_at_95_tpr"]
+    log.info("epoch %d on the selection sets: pixel AP %.4f", entry["epoch"], entry["select_ap"])
+    names = [f"{root}:{split}" for root, split in sets]
+    best = state.get("select_best") or {}
+    if best.get("sets") != names:  # scores on other folders (an earlier run's) do not compare
+        best = {"sets": names, "ap": -math.inf}
+    if np.isfinite(entry["select_ap"]) and entry["select_ap"] > best["ap"]:
+        best = {"sets": names, "ap": float(entry["select_ap"]), "epoch": state["epoch"]}
+        torch.save({"model": state["model"], "options": state["options"], "epoch": state["epoch"],
+                    "metrics": entry}, ckpt_dir / "selected.pt")
+    state["select_best"] = best
 
 
 def with_pasted_obstacles(frames: list[Frame], seed: int = 0, per_frame: float = 4.0) -> list[Frame]:

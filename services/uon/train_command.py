@@ -51,6 +51,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     a("--decals", type=float, default=d["decals"],
       help="mean road markings painted per crop as free space (hard negatives; services/uon/decals.py); 0: none")
     a("--scale", type=float, nargs=2, default=[d["scale_min"], d["scale_max"]], metavar=("MIN", "MAX"))
+    a("--select-on", nargs="+", default=None, metavar="DIR[:SPLIT]",
+      help="held-out folders (split val unless named; never a test split) whose pooled pixel AP, through the "
+           "service's path, picks the epoch exported (e.g. the held-out style's val sets)")
     a("--val-every", type=int, default=d["val_every"], help="every N-th train frame is held out for validation")
     a("--seed", type=int, default=d["seed"])
     a("--threads", type=int, default=d["threads"], help="torch CPU threads")
@@ -80,7 +83,8 @@ def run(args: argparse.Namespace) -> int:
             steps_per_epoch=args.steps_per_epoch, batch_size=args.batch_size, crop_h=args.crop[0],
             crop_w=args.crop[1], image_width=args.image_width, lr=args.lr, weight_decay=args.weight_decay,
             obstacle_weight=args.obstacle_weight, p_obstacle=args.p_obstacle, scale_min=args.scale[0],
-            scale_max=args.scale[1], decals=args.decals, val_every=args.val_every, seed=args.seed, threads=args.threads,
+            scale_max=args.scale[1], decals=args.decals,
+            select_on=",".join(args.select_on) if args.select_on else None, val_every=args.val_every, seed=args.seed, threads=args.threads,
             device=args.device, checkpoints=args.checkpoints, resume=args.resume, max_minutes=args.max_minutes,
             limit_frames=args.limit_frames, progress=not args.no_progress,
         )

@@ -179,3 +179,23 @@ def test_export_blends_two_checkpoints_of_one_network(dataset, tmp_path):
     with pytest.raises(ValueError, match="width"):
         main(["train", "--data", str(dataset), "--export-only", str(tmp_path / "w8.pt"), "--blend-from", str(a),
               "--out", str(tmp_path / "bad.onnx")])
+
+
+def test_select_on_held_out_folders_picks_the_exported_epoch(dataset, tmp_path):
+    """With --select-on every epoch is scored on the named folders through the service's path; the best
+    epoch (pixel AP) is kept as selected.pt and exported; a test split is refused before any training."""
+    ck = tmp_path / "ck"
+    out = tmp_path / "sel.onnx"
+    common = ["train", "--data", str(dataset), "--width", "4", "--steps-per-epoch", "2", "--batch-size", "1",
+              "--crop", "32", "64", "--image-width", str(W), "--threads", "1", "--no-progress", "--device", "cpu",
+              "--val-every", "3", "--checkpoints", str(ck), "--out", str(out)]
+    assert main(common + ["--epochs", "2", "--select-on", f"{dataset}:train"]) == 0
+    hist = json.loads((ck / "history.json").read_text())
+    aps = [h["select_ap"] for h in hist]
+    assert len(aps) == 2 and all(0.0 <= a <= 1.0 for a in aps) and all("select_fpr_at_95_tpr" in h for h in hist)
+    picked = int(np.argmax(aps)) + 1
+    assert torch.load(ck / "selected.pt", map_location="cpu", weights_only=False)["epoch"] == picked
+    assert load_checked(out).metadata["epoch"] in (picked, str(picked))
+    with pytest.raises(ValueError, match="test split"):
+        main(common + ["--epochs", "3", "--select-on", f"{dataset}:test"])
+    assert len(json.loads((ck / "history.json").read_text())) == 2  # refused before training

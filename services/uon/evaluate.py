@@ -147,7 +147,10 @@ def evaluate(model_path: str, data: str | list[str], split: str = "test", limit:
                     **{**PAPER_STIXELS, **stixel_options})
     model = load_checked(resolve_model_path(model_path), cfg.providers, (threads, 1), input_width)
     sets = data_sets(data, split)
-    frames = [(ds, ref) for root, sp in sets for ds, refs in [_frames(root, sp, held_out_every, limit)] for ref in refs]
+    frames = []
+    for root, sp in sets:
+        ds, refs = _frames(root, sp, held_out_every, limit)
+        frames += [(ds, ref) for ref in refs]
     tally = UonTally()
     infer_ms = []
     for ds, ref in tqdm(frames, desc=f"evaluate {len(sets)} set(s)", unit="frame", disable=not progress):
@@ -199,6 +202,12 @@ def sweep(model_path: str, data: str, split: str = "train", held_out_every: int 
     return rows
 
 
+def service_settings() -> dict:
+    """The uon service's stixel settings and view (UonConfig's defaults) as :func:`evaluate` options."""
+    cfg = UonConfig()
+    return {"view": cfg.view, **{name: getattr(cfg, name) for name in PAPER_STIXELS}}
+
+
 _UNSET = object()  # a stixel flag left out: the paper's value, or UonConfig's with --service
 
 
@@ -223,7 +232,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--service", action="store_true",
                    help="the uon service's stixel settings and view (UonConfig's defaults) where no flag says otherwise")
     p.add_argument("--threads", type=int, default=2)
-    p.add_argument("--view", choices=("full", "bands"), default=None,
+    p.add_argument("--view", choices=("full", "bands"), default=_UNSET,
                    help="full: the image at --input-width (default); bands: far band at the camera's resolution + "
                         "near band (the service's view)")
     p.add_argument("--temperature", type=float, default=1.0, help="softmax temperature (calibration)")
@@ -234,12 +243,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--sweep-widths", default=str(PAPER_STIXELS["stixel_width"]),
                    help="stixel widths of the sweep, comma separated")
     a = p.parse_args(argv)
-    base = UonConfig() if a.service else None
-    for name, value in PAPER_STIXELS.items():
+    base = service_settings() if a.service else {**PAPER_STIXELS, "view": "full"}
+    for name in [*PAPER_STIXELS, "view"]:
         if getattr(a, name) is _UNSET:
-            setattr(a, name, getattr(base, name) if base is not None else value)
-    if a.view is None:
-        a.view = base.view if base is not None else "full"
+            setattr(a, name, base[name])
     t0 = time.time()
     if a.sweep:
         if len(a.data) != 1:

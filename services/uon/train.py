@@ -227,10 +227,7 @@ def train(opts: TrainOptions) -> dict:
         if not src.exists():
             raise FileNotFoundError(f"--resume given but {src} does not exist")
         state = torch.load(src, map_location="cpu", weights_only=False)
-        saved = state.get("options", {})
-        for key in ("arch", "width"):
-            if saved.get(key) != getattr(opts, key):
-                raise ValueError(f"checkpoint {last} has {key}={saved.get(key)!r}, options say {getattr(opts, key)!r}")
+        _require_same_network(state.get("options", {}), f"checkpoint {src}", dataclasses.asdict(opts), "options say")
         log.info("resuming from %s at epoch %d, step %d", src, state["epoch"], state["step"])
         # --epochs counts from the first run (cumulative); a --max-minutes budget is this run's own
         state["elapsed_s"] = 0.0
@@ -251,8 +248,7 @@ def train(opts: TrainOptions) -> dict:
         torch.save(st, ckpt_dir / "last.tmp")
         (ckpt_dir / "last.tmp").replace(last)
         if st.get("improved"):
-            torch.save({"model": st["model"], "options": st["options"], "epoch": st["epoch"],
-                        "metrics": st["history"][-1]}, ckpt_dir / "best.pt")
+            _save_epoch(st, st["history"][-1], ckpt_dir / "best.pt")
         (ckpt_dir / "history.json").write_text(json.dumps(st["history"], indent=1))
 
     _, state = fit(train_frames, val_frames, opts, state, on_epoch)
@@ -267,6 +263,18 @@ def train(opts: TrainOptions) -> dict:
     summary["checkpoint"] = str(beside)
     summary["cumulative_steps"] = state["step"]
     return summary
+
+
+def _require_same_network(a: dict, a_name: str, b: dict, b_name: str) -> None:
+    """Two checkpoints' (or a checkpoint's and the options') networks must be one architecture and width."""
+    for key in ("arch", "width"):
+        if a.get(key) != b.get(key):
+            raise ValueError(f"{a_name} has {key}={a.get(key)!r}, {b_name} {b.get(key)!r}")
+
+
+def _save_epoch(state: dict, metrics: dict, path: pathlib.Path) -> None:
+    """One epoch's network as a small checkpoint (best.pt, selected.pt): what export_checkpoint reads."""
+    torch.save({"model": state["model"], "options": state["options"], "epoch": state["epoch"], "metrics": metrics}, path)
 
 
 def selection_sets(select_on: str | None) -> list[tuple[str, str]]:
@@ -290,25 +298,21 @@ def _score_for_selection(net: torch.nn.Module, state: dict, sets: list[tuple[str
     ``selected.pt``."""
     import copy
 
-    from services.uon.config import UonConfig
-    from services.uon.evaluate import evaluate
+    from services.uon.evaluate import evaluate, service_settings
     from services.uon.export import export_onnx
 
-    service = UonConfig()
+    names = [f"{root}:{split}" for root, split in sets]
     path = export_onnx(copy.deepcopy(net), ckpt_dir / "epoch.onnx")
-    res = evaluate(str(path), [f"{r}:{sp}" for r, sp in sets], threads=max(1, threads), progress=False,
-                   view=service.view, **{k: getattr(service, k) for k in PAPER_STIXELS})
+    res = evaluate(str(path), names, threads=max(1, threads), progress=False, **service_settings())
     entry = state["history"][-1]
     entry["select_ap"], entry["select_fpr_at_95_tpr"] = res["ap_obstacle_vs_free"], res["fpr_at_95_tpr"]
     log.info("epoch %d on the selection sets: pixel AP %.4f", entry["epoch"], entry["select_ap"])
-    names = [f"{root}:{split}" for root, split in sets]
     best = state.get("select_best") or {}
     if best.get("sets") != names:  # scores on other folders (an earlier run's) do not compare
         best = {"sets": names, "ap": -math.inf}
     if np.isfinite(entry["select_ap"]) and entry["select_ap"] > best["ap"]:
         best = {"sets": names, "ap": float(entry["select_ap"]), "epoch": state["epoch"]}
-        torch.save({"model": state["model"], "options": state["options"], "epoch": state["epoch"],
-                    "metrics": entry}, ckpt_dir / "selected.pt")
+        _save_epoch(state, entry, ckpt_dir / "selected.pt")
     state["select_best"] = best
 
 
@@ -361,9 +365,7 @@ def export_checkpoint(ckpt_path: str | pathlib.Path, out: str | pathlib.Path,
     state = ckpt["model"]
     if blend_from is not None:
         base = torch.load(blend_from, map_location="cpu", weights_only=False)
-        for key in ("arch", "width"):
-            if base["options"].get(key) != o.get(key):
-                raise ValueError(f"{blend_from} has {key}={base['options'].get(key)!r}, {ckpt_path} {o.get(key)!r}")
+        _require_same_network(base["options"], str(blend_from), o, str(ckpt_path))
         state = blend_weights(base["model"], state, blend_alpha)
     net.load_state_dict(state)
     net.eval()

@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from services.common.groups import parse_group
 from services.eval.paired import load_report
 from services.fusion.config import FusionConfig
 
@@ -81,10 +82,10 @@ def pick(rows: list[dict], fp_max: float, ceiling: float = 1.0) -> dict | None:
 
 
 def _group(text: str) -> tuple[str, list[str]]:
-    name, sep, paths = text.partition("=")
-    if not sep or not name or not paths:
-        raise argparse.ArgumentTypeError(f"--group expects NAME=REPORT[,REPORT...], got {text!r}")
-    return name, [p for p in paths.split(",") if p]
+    try:
+        return parse_group(text, "REPORT")
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"--group {exc}") from None
 
 
 def _weights(text: str) -> tuple[float, float, float]:

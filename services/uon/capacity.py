@@ -69,18 +69,21 @@ def time_models(paths: list[str], left: np.ndarray, camera, repeats: int) -> dic
             for p in paths}
 
 
-def compare(paths: list[str], groups: dict[str, list[str]], repeats: int = 15, progress: bool = True) -> dict:
-    """Every model's figures per group and its time (see the module's docstring)."""
+def compare(paths: list[str], groups: dict[str, list[str]], repeats: int = 15, progress: bool = True,
+            time_on: str | None = None) -> dict:
+    """Every model's figures per group and its time (see the module's docstring); ``time_on``
+    (DIR[:SPLIT]) names the frame timed when it is not the first group's, and with no group the
+    models are only timed."""
     from services.camera.laf import LafDataset
     from services.common.runtime import pin_threads
     from services.uon.evaluate import data_sets, evaluate, service_settings
 
-    if not paths or not groups:
-        raise ValueError("at least one model and one group are needed")
+    if not paths or not (groups or time_on):
+        raise ValueError("at least one model and a group (or a folder to time on) are needed")
     for p in paths:
         if not Path(p).is_file():
             raise ValueError(f"{p}: no such model file")
-    for items in groups.values():
+    for items in [*groups.values(), *([[time_on]] if time_on else [])]:
         _check_held_out(items)
     pin_threads(1)
     settings = service_settings()
@@ -92,7 +95,7 @@ def compare(paths: list[str], groups: dict[str, list[str]], repeats: int = 15, p
             row[name] = {"pixel_ap": round(res["ap_obstacle_vs_free"], 4), "fpr_at_95_tpr": round(res["fpr_at_95_tpr"], 4),
                          "frames": res["frames"]}
         rows.append(row)
-    root, split = data_sets(next(iter(groups.values())), "val")[0]
+    root, split = data_sets([time_on] if time_on else next(iter(groups.values())), "val")[0]
     ds = LafDataset(root, split)
     frame = ds.load(ds.frames()[0])
     times = time_models(paths, frame.left, frame.camera, repeats)
@@ -106,7 +109,7 @@ def compare(paths: list[str], groups: dict[str, list[str]], repeats: int = 15, p
 
 def table(doc: dict) -> str:
     """The comparison as a markdown table."""
-    groups = [k for k in doc["models"][0] if isinstance(doc["models"][0][k], dict)]
+    groups = [k for k in doc["models"][0] if isinstance(doc["models"][0][k], dict)]  # none when only timed
     head = ["model", "parameters", "CPU ms", "wall ms"] + [f"{g} pixel AP %" for g in groups] + \
            [f"{g} FPR95 %" for g in groups]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -120,14 +123,16 @@ def table(doc: dict) -> str:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", action="append", required=True, help="an ONNX UON model (repeatable)")
-    ap.add_argument("--group", action="append", required=True, metavar="NAME=DIR[:SPLIT],...",
+    ap.add_argument("--group", action="append", default=[], metavar="NAME=DIR[:SPLIT],...",
                     help="held-out folders pooled into one figure (repeatable)")
+    ap.add_argument("--time-on", default=None, metavar="DIR[:SPLIT]",
+                    help="the folder whose first frame is timed (default: the first group's first folder)")
     ap.add_argument("--repeats", type=int, default=15, help="timed heat maps per model")
     ap.add_argument("--out", default=None, help="also write the JSON here")
     a = ap.parse_args(argv)
     try:
         groups = dict(parse_group(g, "DIR[:SPLIT]") for g in a.group)
-        doc = compare(a.model, groups, a.repeats)
+        doc = compare(a.model, groups, a.repeats, time_on=a.time_on)
     except ValueError as exc:
         print(f"capacity: {exc}", file=sys.stderr)
         return 2

@@ -81,3 +81,12 @@ def test_the_command_prints_json_and_a_table(held_out, oracle_model, tmp_path, c
     printed = capsys.readouterr().out
     assert "| model | parameters | CPU ms |" in printed
     assert json.loads(out.read_text())["models"][0]["B"]["pixel_ap"] == pytest.approx(1.0)
+
+
+def test_models_can_be_timed_alone(held_out, oracle_model, narrow_and_wide, capsys):
+    doc = compare([str(oracle_model), str(narrow_and_wide[1])], {}, repeats=1, time_on=str(held_out))
+    assert [set(r) for r in doc["models"]] == [{"model", "parameters", "cpu_ms", "wall_ms"}] * 2
+    assert main(["--model", str(oracle_model), "--time-on", str(held_out), "--repeats", "1"]) == 0
+    assert "| model | parameters | CPU ms | wall ms |\n" in capsys.readouterr().out
+    with pytest.raises(ValueError, match="a group"):
+        compare([str(oracle_model)], {})

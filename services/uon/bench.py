@@ -118,7 +118,7 @@ def bench_check(repetitions: int, n_boxes: int = 30) -> dict:
     return {"check_2048_median_ms": round(med, 2), "check_2048_p90_ms": round(p90, 2), "check_boxes": n_boxes}
 
 
-def _interleaved_wall_cpu_ms(fns: dict, repetitions: int, warmup: int = 2) -> dict[str, tuple[float, float]]:
+def interleaved_wall_cpu_ms(fns: dict, repetitions: int, warmup: int = 2) -> dict[str, tuple[float, float]]:
     """Median wall and median process-CPU ms of each function in ``fns``, called in turn in every
     repetition (so a change of load on the shared machine hits all of them alike)."""
     for _ in range(warmup):
@@ -159,7 +159,7 @@ def bench_int8(float_path: str | None = None, int8_path: str | None = None, repe
         c = cfg.model_copy(update={"view": view})
         for name, model in models.items():
             fns[f"{name}_{view}"] = lambda model=model, c=c: heatmap_probs(model, img, cam, c)
-    for key, (wall, cpu) in _interleaved_wall_cpu_ms(fns, repetitions).items():
+    for key, (wall, cpu) in interleaved_wall_cpu_ms(fns, repetitions).items():
         out[f"{key}_wall_median_ms"] = round(wall, 2)
         out[f"{key}_cpu_median_ms"] = round(cpu, 2)
     out["int8_load_avg_1m_after"] = round(os.getloadavg()[0], 2)

@@ -17,9 +17,9 @@ group, all models timed in turns so that the machine's load falls on each alike.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -37,36 +37,18 @@ def parameters(path: str | Path) -> int:
     return int(sum(numpy_helper.to_array(t).size for t in model.graph.initializer))
 
 
-def _check_held_out(items: list[str]) -> None:
-    from services.uon.evaluate import data_sets
-
-    for root, split in data_sets(items, "val"):
-        if split == "test":
-            raise ValueError(f"{root}:{split}: a test split takes no part in choosing a network")
-        if not Path(root).is_dir():
-            raise ValueError(f"{root}: no such folder")
-
-
 def time_models(paths: list[str], left: np.ndarray, camera, repeats: int) -> dict[str, dict[str, float]]:
     """Median wall and CPU ms of the service's heat map per model, one thread, models in turns."""
+    from services.uon.bench import interleaved_wall_cpu_ms
     from services.uon.config import UonConfig
     from services.uon.inference import load_checked
     from services.uon.pipeline import heatmap_probs
 
     cfg = UonConfig(intra_op_threads=1, inter_op_threads=1)
     models = {p: load_checked(p, cfg.providers, (1, 1), cfg.input_width) for p in paths}
-    for model in models.values():  # warm-up (onnxruntime plans its buffers on the first run)
-        heatmap_probs(model, left, camera, cfg)
-    wall: dict[str, list[float]] = {p: [] for p in paths}
-    cpu: dict[str, list[float]] = {p: [] for p in paths}
-    for _ in range(repeats):
-        for p, model in models.items():
-            c0, t0 = time.process_time(), time.perf_counter()
-            heatmap_probs(model, left, camera, cfg)
-            wall[p].append((time.perf_counter() - t0) * 1e3)
-            cpu[p].append((time.process_time() - c0) * 1e3)
-    return {p: {"wall_ms": round(float(np.median(wall[p])), 2), "cpu_ms": round(float(np.median(cpu[p])), 2)}
-            for p in paths}
+    fns = {p: functools.partial(heatmap_probs, model, left, camera, cfg) for p, model in models.items()}
+    return {p: {"wall_ms": round(wall, 2), "cpu_ms": round(cpu, 2)}
+            for p, (wall, cpu) in interleaved_wall_cpu_ms(fns, repeats).items()}
 
 
 def compare(paths: list[str], groups: dict[str, list[str]], repeats: int = 15, progress: bool = True,
@@ -76,7 +58,7 @@ def compare(paths: list[str], groups: dict[str, list[str]], repeats: int = 15, p
     models are only timed."""
     from services.camera.laf import LafDataset
     from services.common.runtime import pin_threads
-    from services.uon.evaluate import data_sets, evaluate, service_settings
+    from services.uon.evaluate import data_sets, evaluate, held_out_sets, service_settings
 
     if not paths or not (groups or time_on):
         raise ValueError("at least one model and a group (or a folder to time on) are needed")
@@ -84,7 +66,9 @@ def compare(paths: list[str], groups: dict[str, list[str]], repeats: int = 15, p
         if not Path(p).is_file():
             raise ValueError(f"{p}: no such model file")
     for items in [*groups.values(), *([[time_on]] if time_on else [])]:
-        _check_held_out(items)
+        for root, _ in held_out_sets(items, "capacity"):
+            if not Path(root).is_dir():
+                raise ValueError(f"{root}: no such folder")
     pin_threads(1)
     settings = service_settings()
     rows = []

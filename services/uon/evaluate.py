@@ -125,6 +125,17 @@ def data_sets(data: str | list[str], split: str) -> list[tuple[str, str]]:
     return out
 
 
+def held_out_sets(data: str | list[str], who: str) -> list[tuple[str, str]]:
+    """:func:`data_sets` of folders that choose something (split val unless named); a test split is
+    refused, naming ``who`` asked (never tuned on)."""
+    sets = data_sets(data, "val")
+    for root, split in sets:
+        if split == "test":
+            raise ValueError(f"{who} {root}:{split}: a test split never chooses anything; use a held-out "
+                             "val or train split")
+    return sets
+
+
 def evaluate(model_path: str, data: str | list[str], split: str = "test", limit: int | None = None,
              input_width: int = INPUT_WIDTH, threads: int = 2, progress: bool = True,
              held_out_every: int | None = None, **stixel_options) -> dict:

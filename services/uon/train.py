@@ -281,14 +281,9 @@ def selection_sets(select_on: str | None) -> list[tuple[str, str]]:
     """(folder, split) pairs that pick the exported epoch; a test split is refused (never tuned on)."""
     if not select_on:
         return []
-    from services.uon.evaluate import data_sets
+    from services.uon.evaluate import held_out_sets
 
-    sets = data_sets([x for x in str(select_on).split(",") if x], "val")
-    for root, split in sets:
-        if split == "test":
-            raise ValueError(f"--select-on {root}:{split}: a test split never chooses anything; use a held-out "
-                             "val or train split")
-    return sets
+    return held_out_sets([x for x in str(select_on).split(",") if x], "--select-on")
 
 
 def _score_for_selection(net: torch.nn.Module, state: dict, sets: list[tuple[str, str]], ckpt_dir: pathlib.Path,
